@@ -1,0 +1,27 @@
+"""octreg: registration and calibration core of eyesim (numpy, scipy, open3d only).
+
+Seed 000: curvature-corrected registration of diagnostic OCT with iiOCT.
+"""
+
+from .alignment import initial_alignment
+from .clouds import iioct_points
+from .curvature import correct_curvature, target_sphere_center
+from .errors import (DegenerateFitError, InvalidCloudError, MissingLandmarkError, OctregError,
+                     RegistrationFailedError, TooFewPointsError)
+from .icp import RegistrationResult, estimate_normals, icp_point_to_plane
+from .landmarks import Landmarks
+from .metrics import (chamfer_distance, crop_to_cylinder, mfme, nearest_distances,
+                      overlap_radius, target_registration_error)
+from .pipeline import (ICPConfig, PipelineResult, RegistrationConfig, SurfaceCloud, register)
+from .segmentation import R_ZUP_OCT, cscan_surface, mscan_distances, to_zup
+from .sphere import Sphere, fit_sphere
+
+__all__ = [
+    "DegenerateFitError", "ICPConfig", "InvalidCloudError", "Landmarks", "MissingLandmarkError",
+    "OctregError", "PipelineResult", "R_ZUP_OCT", "RegistrationConfig", "RegistrationFailedError",
+    "RegistrationResult", "Sphere", "SurfaceCloud", "TooFewPointsError", "chamfer_distance",
+    "correct_curvature", "crop_to_cylinder", "cscan_surface", "estimate_normals", "fit_sphere",
+    "icp_point_to_plane", "iioct_points", "initial_alignment", "mfme", "mscan_distances",
+    "nearest_distances", "overlap_radius", "register", "target_registration_error",
+    "target_sphere_center", "to_zup",
+]

@@ -1,0 +1,211 @@
+"""Point-to-plane ICP, eq. 6 of seed 000, coarse to fine.
+
+Target normals come from open3d (``estimate_normals``, k nearest neighbours; their sign does not
+matter to eq. 6). The Gauss–Newton loop itself is written here rather than calling open3d's
+``registration_icp``, for three reasons: open3d reports neither the number of iterations nor the
+normal equations, so it cannot say how well the correspondences constrain the six degrees of
+freedom (on a near-spherical cap the rotation about the centre is almost free while open3d
+reports fitness 1.0); it rebuilds its KD-tree on every call, where a coarse-to-fine schedule
+needs one tree built once; and with the paper's 20 µm correspondence distance it does not
+capture starting errors of a few hundred µm.
+
+One iteration is exactly open3d's: nearest target point within the correspondence distance for
+every source point, linearised eq. 6 solved for (alpha, beta, gamma, tx, ty, tz), the update
+R_z(gamma) R_y(beta) R_x(alpha) applied on the left; the loop stops after ``max_iterations`` or
+when both the fitness and the inlier RMSE change by less than ``relative_fitness`` /
+``relative_rmse`` (open3d's absolute-change test; RMSE in metres). A test checks it against
+open3d's ``registration_icp`` on the same data.
+
+Coarse to fine: the correspondence distance halves from ``coarse_distance`` down to
+``max_distance`` (the paper's 20 µm, where the final stage runs with the paper's criteria),
+coarse stages on a spatially uniform subsample of the source.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from .errors import OctregError, RegistrationFailedError
+from .validation import as_points, as_transform, transform_points
+
+_MIN_CORRESPONDENCES = 6
+
+
+@dataclass(frozen=True)
+class RegistrationResult:
+    """Outcome of ``icp_point_to_plane``.
+
+    T: (4, 4) T_tgt_src; fitness: share of source points with a target point within
+    max_distance at T; rmse: RMS distance of those pairs [m]; iterations: Gauss–Newton updates
+    over all stages; n_correspondences; information: (6, 6) normal matrix J^T J of eq. 6 at T in
+    the coordinates (L*omega, t), L = RMS radius of the source about its centroid [m], so all
+    six entries are lengths; singular_values: sqrt of its eigenvalues / n_correspondences,
+    ascending (the residual change per metre of motion along each principal direction);
+    condition_number: their max / min; weakest_direction: (6,) unit eigenvector of the smallest
+    one — on a bare spherical cap, a rotation about the sphere centre.
+    """
+
+    T: np.ndarray
+    fitness: float
+    rmse: float
+    iterations: int
+    n_correspondences: int
+    information: np.ndarray
+    singular_values: np.ndarray
+    condition_number: float
+    weakest_direction: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Target:
+    points: np.ndarray
+    normals: np.ndarray
+    tree: cKDTree
+
+
+def icp_point_to_plane(src, tgt, T_init=None, max_distance: float = 20e-6,
+                       max_iterations: int = 100, relative_rmse: float = 1e-6,
+                       relative_fitness: float = 1e-6, coarse_distance: float | None = 640e-6,
+                       max_source_points: int | None = 20000,
+                       normal_neighbours: int = 30) -> RegistrationResult:
+    """Register (N, 3) ``src`` onto (M, 3) ``tgt`` [m] by point-to-plane ICP (eq. 6).
+
+    coarse_distance=None runs the paper's single stage on the whole source.
+    """
+    src = as_points(src, "icp source", min_points=_MIN_CORRESPONDENCES)
+    tgt = as_points(tgt, "icp target", min_points=max(_MIN_CORRESPONDENCES, 3))
+    T = np.eye(4) if T_init is None else as_transform(T_init, "T_init")
+    _check_parameters(max_distance, max_iterations, coarse_distance)
+    target = _prepare_target(tgt, normal_neighbours)
+    total = 0
+    for distance, n_points, iters in _schedule(max_distance, coarse_distance, max_iterations,
+                                               max_source_points):
+        T, n = _icp_stage(_subsample(src, n_points), target, T, distance, iters,
+                          relative_fitness, relative_rmse)
+        total += n
+    return _evaluate(src, target, T, max_distance, total)
+
+
+def estimate_normals(points: np.ndarray, neighbours: int = 30) -> np.ndarray:
+    """Unit normals (N, 3) of a cloud by open3d's PCA over k nearest neighbours."""
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(knn=neighbours))
+    return np.asarray(pcd.normals).copy()
+
+
+def _prepare_target(tgt: np.ndarray, neighbours: int) -> _Target:
+    return _Target(tgt, estimate_normals(tgt, neighbours), cKDTree(tgt))
+
+
+def _check_parameters(max_distance, max_iterations, coarse_distance) -> None:
+    if not (np.isfinite(max_distance) and max_distance > 0):
+        raise OctregError(f"max_distance: expected a positive distance [m], got {max_distance}")
+    if int(max_iterations) < 1:
+        raise OctregError(f"max_iterations: expected >= 1, got {max_iterations}")
+    if coarse_distance is not None and not coarse_distance >= max_distance:
+        raise OctregError(
+            f"coarse_distance: expected None or >= max_distance ({max_distance}), "
+            f"got {coarse_distance}")
+
+
+def _schedule(max_distance, coarse_distance, max_iterations, max_source_points):
+    """(distance, source size, iterations) per stage, coarse to fine; the last is the paper's."""
+    stages = []
+    if coarse_distance is not None:
+        n_coarse = int(np.floor(np.log2(coarse_distance / max_distance) + 1e-9))
+        coarse_points = None if max_source_points is None else max(max_source_points // 4, 500)
+        for k in range(n_coarse, 0, -1):
+            stages.append((max_distance * 2.0 ** k, coarse_points, 30))
+    stages.append((max_distance, max_source_points, int(max_iterations)))
+    return stages
+
+
+def _subsample(points: np.ndarray, n_max: int | None) -> np.ndarray:
+    """At most about n_max points, one per cell of a uniform grid (deterministic, uniform)."""
+    if n_max is None or len(points) <= n_max:
+        return points
+    extent = np.sort(np.ptp(points, axis=0))[::-1]
+    cell = np.sqrt(extent[0] * extent[1] / n_max)
+    while True:
+        keys = np.floor((points - points.min(axis=0)) / cell).astype(np.int64)
+        _, first = np.unique(keys, axis=0, return_index=True)
+        if len(first) <= n_max:
+            return points[np.sort(first)]
+        cell *= 1.1
+
+
+def _correspondences(moved: np.ndarray, target: _Target, distance: float):
+    """Nearest target index within ``distance`` for each moved source point; (mask, idx, d)."""
+    d, idx = target.tree.query(moved, k=1, distance_upper_bound=distance, workers=-1)
+    ok = np.isfinite(d)
+    return ok, idx[ok], d[ok]
+
+
+def _icp_stage(src, target, T, distance, max_iterations, rel_fitness, rel_rmse):
+    """One open3d-equivalent ICP run at a fixed correspondence distance; returns (T, updates)."""
+    moved = transform_points(T, src)
+    ok, idx, d = _correspondences(moved, target, distance)
+    fitness, rmse = _fit_stats(ok, d)
+    for it in range(max_iterations):
+        if len(idx) < _MIN_CORRESPONDENCES:
+            raise RegistrationFailedError(
+                f"icp: expected >= {_MIN_CORRESPONDENCES} correspondences within "
+                f"{distance * 1e6:.0f} µm, got {len(idx)}; is T_init close enough?")
+        update = _solve_update(moved[ok], target.points[idx], target.normals[idx])
+        T = update @ T
+        moved = transform_points(update, moved)
+        ok, idx, d = _correspondences(moved, target, distance)
+        new_fitness, new_rmse = _fit_stats(ok, d)
+        if abs(new_fitness - fitness) < rel_fitness and abs(new_rmse - rmse) < rel_rmse:
+            return T, it + 1
+        fitness, rmse = new_fitness, new_rmse
+    return T, max_iterations
+
+
+def _fit_stats(ok: np.ndarray, d: np.ndarray) -> tuple[float, float]:
+    if len(d) == 0:
+        return 0.0, 0.0
+    return float(ok.mean()), float(np.sqrt(np.mean(d * d)))
+
+
+def _jacobian(a: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Rows d r / d(alpha, beta, gamma, t) of r = (a - b)·n for small motions, (K, 6)."""
+    return np.hstack([np.cross(a, n), n])
+
+
+def _solve_update(a: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Linearised eq. 6: minimise sum((R a + t - b)·n)^2; returns the 4x4 update."""
+    J = _jacobian(a, n)
+    r = np.einsum("ij,ij->i", a - b, n)
+    x, *_ = np.linalg.lstsq(J.T @ J, -J.T @ r, rcond=None)
+    update = np.eye(4)
+    update[:3, :3] = Rotation.from_euler("ZYX", x[2::-1]).as_matrix()
+    update[:3, 3] = x[3:]
+    return update
+
+
+def _evaluate(src, target, T, distance, iterations) -> RegistrationResult:
+    """Fitness, RMSE and the conditioning of eq. 6 on the whole source at T."""
+    moved = transform_points(T, src)
+    ok, idx, d = _correspondences(moved, target, distance)
+    fitness, rmse = _fit_stats(ok, d)
+    if len(idx) < _MIN_CORRESPONDENCES:
+        raise RegistrationFailedError(
+            f"icp: only {len(idx)} correspondences within {distance * 1e6:.0f} µm at the end")
+    a = moved[ok]
+    centroid = a.mean(axis=0)
+    L = float(np.sqrt(np.mean(np.sum((a - centroid) ** 2, axis=1))))
+    J = _jacobian(a - centroid, target.normals[idx])
+    J[:, :3] /= L
+    H = J.T @ J
+    evals, evecs = np.linalg.eigh(H)
+    sv = np.sqrt(np.clip(evals, 0.0, None) / len(idx))
+    cond = float(sv[-1] / sv[0]) if sv[0] > 0 else float("inf")
+    return RegistrationResult(T=T, fitness=fitness, rmse=rmse, iterations=iterations,
+                              n_correspondences=len(idx), information=H, singular_values=sv,
+                              condition_number=cond, weakest_direction=evecs[:, 0])

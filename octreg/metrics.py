@@ -1,0 +1,109 @@
+"""Registration error measures: MFME (eq. 7), Chamfer distance (eq. 8), true TRE.
+
+The Chamfer distance can be restricted to the z-axis-aligned cylinder of maximum radius in
+which both clouds overlap (seed 000, after eq. 8): regions covered by one cloud only would
+otherwise count as misregistration.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .errors import InvalidCloudError, TooFewPointsError
+from .validation import as_points, transform_points
+
+_COVERAGE_SECTORS = 72
+
+
+def mfme(fiducials_a, fiducials_b) -> float:
+    """Mean fiducial marker error (eq. 7) [m] between corresponding (N, 3) rows."""
+    a = as_points(fiducials_a, "mfme fiducials_a")
+    b = as_points(fiducials_b, "mfme fiducials_b")
+    if a.shape != b.shape:
+        raise InvalidCloudError(
+            f"mfme: expected the same number of fiducials in both sets, got {len(a)} and {len(b)}")
+    return float(np.mean(np.linalg.norm(a - b, axis=1)))
+
+
+def target_registration_error(T_tgt_src: np.ndarray, true_src, true_tgt) -> np.ndarray:
+    """Per-point distances (N,) [m] between true target points and mapped true source points.
+
+    Uses ground truth only: for evaluation, never inside the pipeline.
+    """
+    src = as_points(true_src, "true source points")
+    tgt = as_points(true_tgt, "true target points")
+    if src.shape != tgt.shape:
+        raise InvalidCloudError(f"TRE: expected matching point sets, got {src.shape} and {tgt.shape}")
+    return np.linalg.norm(transform_points(T_tgt_src, src) - tgt, axis=1)
+
+
+def nearest_distances(a, b) -> np.ndarray:
+    """For every point of a (N, 3), the distance to its nearest neighbour in b [m], (N,)."""
+    a = as_points(a, "nearest_distances a")
+    b = as_points(b, "nearest_distances b")
+    return cKDTree(b).query(a, k=1, workers=-1)[0]
+
+
+def chamfer_distance(a, b, crop_radius=None, axis_xy=None) -> float:
+    """Symmetric Chamfer distance (eq. 8) [m] of (N, 3) a and (M, 3) b.
+
+    crop_radius: None (no crop), a radius [m], or "auto" (the largest radius about the axis
+    that both clouds cover). axis_xy: (2,) x, y of the z-parallel cylinder axis [m]; default the
+    centre of the overlap of both clouds' x–y bounding boxes.
+    """
+    a = as_points(a, "chamfer a")
+    b = as_points(b, "chamfer b")
+    if crop_radius is not None:
+        a, b = crop_to_cylinder(a, b, crop_radius, axis_xy)
+    d_ab = cKDTree(b).query(a, k=1, workers=-1)[0]
+    d_ba = cKDTree(a).query(b, k=1, workers=-1)[0]
+    return float(0.5 * d_ab.mean() + 0.5 * d_ba.mean())       # eq. 8
+
+
+def crop_to_cylinder(a, b, crop_radius="auto", axis_xy=None):
+    """Both clouds cropped to the z-parallel cylinder; returns (a_cropped, b_cropped)."""
+    a = as_points(a, "crop a")
+    b = as_points(b, "crop b")
+    axis = overlap_axis(a, b) if axis_xy is None else np.asarray(axis_xy, dtype=float)
+    if axis.shape != (2,) or not np.isfinite(axis).all():
+        raise InvalidCloudError(f"axis_xy: expected a finite (2,) x, y [m], got {axis!r}")
+    radius = overlap_radius(a, b, axis) if crop_radius == "auto" else float(crop_radius)
+    if not radius > 0:
+        raise InvalidCloudError(f"crop_radius: expected 'auto' or a radius > 0 [m], got {crop_radius}")
+    ka = np.linalg.norm(a[:, :2] - axis, axis=1) <= radius
+    kb = np.linalg.norm(b[:, :2] - axis, axis=1) <= radius
+    if not ka.any() or not kb.any():
+        raise TooFewPointsError(
+            f"crop: expected points of both clouds within {radius * 1e3:.3f} mm of the axis "
+            f"{axis}, got {int(ka.sum())} and {int(kb.sum())}")
+    return a[ka], b[kb]
+
+
+def overlap_axis(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Centre (2,) of the intersection of the x–y bounding boxes of a and b [m]."""
+    lo = np.maximum(a[:, :2].min(axis=0), b[:, :2].min(axis=0))
+    hi = np.minimum(a[:, :2].max(axis=0), b[:, :2].max(axis=0))
+    if (hi < lo).any():
+        raise InvalidCloudError("crop: the clouds do not overlap in x–y")
+    return 0.5 * (lo + hi)
+
+
+def coverage_radius(points: np.ndarray, axis_xy: np.ndarray) -> float:
+    """Largest radius about axis_xy out to which the cloud reaches in every direction [m].
+
+    The plane is cut into 72 sectors around the axis; the cloud's reach is its farthest point
+    in each sector, and the coverage radius is the smallest reach (0 if a sector is empty).
+    """
+    rel = points[:, :2] - axis_xy
+    angle = np.arctan2(rel[:, 1], rel[:, 0])
+    sector = np.floor((angle + np.pi) / (2 * np.pi) * _COVERAGE_SECTORS).astype(int)
+    sector = np.clip(sector, 0, _COVERAGE_SECTORS - 1)
+    reach = np.zeros(_COVERAGE_SECTORS)
+    np.maximum.at(reach, sector, np.linalg.norm(rel, axis=1))
+    return float(reach.min())
+
+
+def overlap_radius(a: np.ndarray, b: np.ndarray, axis_xy: np.ndarray) -> float:
+    """The maximum cylinder radius [m] about axis_xy inside which both clouds overlap."""
+    return min(coverage_radius(a, axis_xy), coverage_radius(b, axis_xy))

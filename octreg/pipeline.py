@@ -1,0 +1,179 @@
+"""The whole seed-000 pipeline: sphere fits -> curvature correction -> initial alignment -> ICP.
+
+    source (diagnostic OCT cloud, z-up frame)      target (iiOCT cloud, robot frame)
+      1. fit the OCT and iiOCT spheres (eq. 2)
+      2. curvature correction, optional (eq. 3)
+      3. initial alignment on fovea and ONH (eqs. 4–5)
+      4. point-to-plane ICP (eq. 6)
+      5. MFME on annotated fiducials (eq. 7), cylinder-cropped Chamfer distance (eq. 8)
+
+Inputs are what a real rig has: two clouds, their landmarks and fiducials as annotated in each
+modality. Nothing here sees the simulator's ground truth.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .alignment import initial_alignment
+from .curvature import correct_curvature
+from .errors import InvalidCloudError
+from .icp import RegistrationResult, icp_point_to_plane
+from .landmarks import Landmarks
+from .metrics import chamfer_distance, mfme
+from .sphere import Sphere, fit_sphere
+from .validation import as_points, transform_points
+
+
+@dataclass(frozen=True)
+class SurfaceCloud:
+    """A retina cloud with its annotations: points (N, 3) [m], landmarks, fiducials (K, 3) [m]
+    as located in this modality (or None)."""
+
+    points: np.ndarray
+    landmarks: Landmarks
+    fiducials: np.ndarray | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "points", as_points(self.points, "SurfaceCloud.points", 10))
+        if not isinstance(self.landmarks, Landmarks):
+            raise InvalidCloudError(f"SurfaceCloud.landmarks: expected Landmarks, got {self.landmarks!r}")
+        if self.fiducials is not None:
+            object.__setattr__(self, "fiducials", as_points(self.fiducials, "SurfaceCloud.fiducials"))
+
+
+@dataclass(frozen=True)
+class ICPConfig:
+    """ICP settings [m]. The final stage is seed 000's: 20 µm, 100 iterations, 1e-6.
+
+    coarse_distance: the schedule of ``icp_point_to_plane`` starts there and halves down to
+    max_distance. The default 80 µm (stages 80, 40, 20 µm) absorbs the few tens of µm that the
+    landmark annotations leave after the initial alignment, where a lone 20 µm stage can find
+    no correspondences on sparse iiOCT clouds. A wide start is harmful here: from 640 µm,
+    without curvature correction, ICP drags the flattened OCT cloud into a wrong minimum
+    (analytic model eye: MFME 5–7 mm against 0.1–0.5 mm). None runs the single paper stage.
+    """
+
+    max_distance: float = 20e-6
+    max_iterations: int = 100
+    relative_rmse: float = 1e-6
+    relative_fitness: float = 1e-6
+    coarse_distance: float | None = 80e-6
+    max_source_points: int | None = 20000
+
+
+@dataclass(frozen=True)
+class RegistrationConfig:
+    """curvature_correction: run eq. 3; chamfer_crop: None, a radius [m] or "auto"."""
+
+    curvature_correction: bool = True
+    icp: ICPConfig = field(default_factory=ICPConfig)
+    chamfer_crop: str | float | None = "auto"
+
+
+@dataclass(frozen=True)
+class CurvatureMap:
+    """The eq. 3 deformation as applied: OCT sphere, target radius [m], fovea (3,) [m]."""
+
+    sphere: Sphere
+    target_radius: float
+    fovea: np.ndarray
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        return correct_curvature(points, self.sphere, self.target_radius, self.fovea)
+
+
+@dataclass(frozen=True)
+class PipelineResult:
+    """Everything the pipeline made. Clouds are (N, 3) [m]: ``raw`` (source as given),
+    ``corrected`` (after CC; = raw without CC), ``aligned`` (after the initial alignment, target
+    frame), ``registered`` (after ICP, target frame). T_target_source maps ``corrected`` points
+    into the target frame; ``map_points`` applies CC and then T_target_source."""
+
+    config: RegistrationConfig
+    sphere_source: Sphere
+    sphere_target: Sphere
+    sphere_corrected: Sphere
+    curvature_map: CurvatureMap | None
+    raw: np.ndarray
+    corrected: np.ndarray
+    aligned: np.ndarray
+    registered: np.ndarray
+    T_init: np.ndarray
+    T_target_source: np.ndarray
+    icp: RegistrationResult
+    landmarks_registered: Landmarks
+    fiducials_registered: np.ndarray | None
+    mfme: float | None
+    chamfer: float
+    timings_s: dict
+
+    def map_points(self, points) -> np.ndarray:
+        """Source-frame points (N, 3) [m] -> target frame, through CC (if on) and the ICP pose."""
+        p = as_points(points, "map_points")
+        if self.curvature_map is not None:
+            p = self.curvature_map(p)
+        return transform_points(self.T_target_source, p)
+
+
+class _Clock:
+    """Wall time per named stage [s]."""
+
+    def __init__(self):
+        self.times: dict[str, float] = {}
+        self._t = time.perf_counter()
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.times[name] = now - self._t
+        self._t = now
+
+
+def register(source: SurfaceCloud, target: SurfaceCloud,
+             config: RegistrationConfig | None = None) -> PipelineResult:
+    """Register the OCT ``source`` onto the iiOCT ``target`` (seed 000, Fig. 1)."""
+    config = config or RegistrationConfig()
+    clock = _Clock()
+    # 1. sphere fits (eq. 2)
+    sphere_src, sphere_tgt = fit_sphere(source.points), fit_sphere(target.points)
+    clock.lap("sphere_fit")
+    # 2. curvature correction (eq. 3): landmarks and fiducials move with the cloud
+    cmap = (CurvatureMap(sphere_src, sphere_tgt.radius, source.landmarks.fovea)
+            if config.curvature_correction else None)
+    corrected, extra = _deform(cmap, source)
+    sphere_cc = fit_sphere(corrected) if cmap is not None else sphere_src
+    clock.lap("curvature_correction")
+    # 3. initial alignment (eqs. 4–5)
+    lm_cc = Landmarks.from_array(extra[:2])
+    T_init = initial_alignment(corrected, lm_cc, target.landmarks, sphere_cc, sphere_tgt)
+    clock.lap("initial_alignment")
+    # 4. fine registration (eq. 6)
+    icp = icp_point_to_plane(corrected, target.points, T_init=T_init, **vars(config.icp))
+    clock.lap("icp")
+    # 5. metrics (eqs. 7–8)
+    registered = transform_points(icp.T, corrected)
+    fid = transform_points(icp.T, extra[2:]) if source.fiducials is not None else None
+    error = mfme(fid, target.fiducials) if fid is not None and target.fiducials is not None else None
+    cd = chamfer_distance(registered, target.points, config.chamfer_crop,
+                          axis_xy=target.landmarks.fovea[:2])
+    clock.lap("metrics")
+    return PipelineResult(
+        config=config, sphere_source=sphere_src, sphere_target=sphere_tgt,
+        sphere_corrected=sphere_cc, curvature_map=cmap, raw=source.points, corrected=corrected,
+        aligned=transform_points(T_init, corrected), registered=registered, T_init=T_init,
+        T_target_source=icp.T, icp=icp, landmarks_registered=lm_cc.transformed(icp.T),
+        fiducials_registered=fid, mfme=error, chamfer=cd, timings_s=clock.times)
+
+
+def _deform(cmap: CurvatureMap | None, source: SurfaceCloud):
+    """(corrected cloud, corrected [fovea, onh, *fiducials]) under the CC map (or unchanged)."""
+    extra = source.landmarks.as_array()
+    if source.fiducials is not None:
+        extra = np.vstack([extra, source.fiducials])
+    if cmap is None:
+        return source.points, extra
+    moved = cmap(np.vstack([source.points, extra]))
+    return moved[:len(source.points)], moved[len(source.points):]

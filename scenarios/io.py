@@ -1,0 +1,49 @@
+"""Result files: written whole or not at all."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+def _default(obj):
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"cannot write {type(obj).__name__} to JSON")
+
+
+def write_json(path: Path, data) -> Path:
+    """Write ``data`` as JSON to ``path`` atomically (temp file + rename); returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(data, fh, indent=2, default=_default, allow_nan=True)
+            fh.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def versions() -> dict:
+    """Versions of the libraries whose numerics a result depends on."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for dist in ("eyesim", "numpy", "scipy", "open3d-cpu", "mujoco"):
+        try:
+            out[dist.replace("-cpu", "")] = version(dist)
+        except PackageNotFoundError:
+            out[dist] = None
+    return out

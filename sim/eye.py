@@ -1,0 +1,151 @@
+"""Analytic eye models: a spherical retina with a foveal pit, an optic nerve head, vessels and
+fiducial wires, in the eye frame.
+
+Eye frame: origin at the eye-sphere centre, +z toward the pupil (the visual axis), the fovea at
+(0, 0, -R): the retina is a bowl opening toward +z. Features are a height field h(x, y) over
+gnomonic coordinates (x, y) on the plane tangent at the fovea (about arc length near the
+fovea); h > 0 rises toward the vitreous. The surface point is p = (R - h) * unit(x, y, -R).
+
+The numbers of the presets and where they come from are in ``assets/eyes/README.md``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import UnknownNameError
+
+
+@dataclass(frozen=True)
+class Wire:
+    """A fiducial wire lying on the retina from ``start`` to ``end`` (x, y) [m], diameter [m]."""
+
+    start: tuple[float, float]
+    end: tuple[float, float]
+    diameter: float
+
+
+@dataclass(frozen=True)
+class EyeSpec:
+    """Geometry of one eye [m]. ``onh`` is the optic nerve head centre (x, y); nasal is +x."""
+
+    name: str
+    radius: float
+    pit_depth: float = 150e-6
+    pit_sigma: float = 0.45e-3
+    onh: tuple[float, float] = (4.0e-3, 0.3e-3)
+    cup_radius: float = 0.45e-3
+    cup_depth: float = 300e-6
+    rim_radius: float = 0.8e-3
+    rim_height: float = 60e-6
+    vessel_height: float = 40e-6
+    vessel_width: float = 60e-6
+    vessel_angles_deg: tuple[float, ...] = (150.0, 170.0, 190.0, 210.0)
+    vessel_length: float = 4.0e-3
+    wires: tuple[Wire, ...] = ()
+    fiducials_xy: tuple[tuple[float, float], ...] = ()
+    fovea_is_wire: bool = False
+
+    def height(self, xy: np.ndarray) -> np.ndarray:
+        """Feature height h (N,) [m] at tangent coordinates xy (N, 2) [m]."""
+        xy = np.asarray(xy, dtype=float)
+        h = -self.pit_depth * np.exp(-np.sum(xy ** 2, axis=1) / (2 * self.pit_sigma ** 2))
+        h += self._onh_height(xy) + self._vessel_height(xy)
+        return np.maximum(h, self._wire_height(xy))
+
+    def surface(self, xy: np.ndarray) -> np.ndarray:
+        """Retina points (N, 3) [m] in the eye frame at tangent coordinates xy (N, 2)."""
+        xy = np.asarray(xy, dtype=float)
+        ray = np.column_stack([xy, np.full(len(xy), -self.radius)])
+        ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+        return (self.radius - self.height(xy))[:, None] * ray
+
+    def landmarks_xy(self) -> np.ndarray:
+        """(2, 2) tangent coordinates of the fovea (or its stand-in wire) and the ONH centre."""
+        return np.array([[0.0, 0.0], self.onh])
+
+    def _onh_height(self, xy):
+        rho = np.linalg.norm(xy - np.asarray(self.onh), axis=1)
+        cup = -self.cup_depth * np.exp(-(rho / self.cup_radius) ** 4)
+        rim_w = 0.5 * (self.rim_radius - self.cup_radius)
+        rim = self.rim_height * np.exp(-((rho - self.rim_radius) / rim_w) ** 2)
+        return cup + rim
+
+    def _vessel_height(self, xy):
+        h = np.zeros(len(xy))
+        onh = np.asarray(self.onh)
+        for angle in np.deg2rad(self.vessel_angles_deg):
+            end = onh + self.vessel_length * np.array([np.cos(angle), np.sin(angle)])
+            s = _distance_to_segment(xy, onh + self.rim_radius * (end - onh) /
+                                     self.vessel_length, end)
+            h = np.maximum(h, self.vessel_height * np.exp(-(s / self.vessel_width) ** 2))
+        return h
+
+    def _wire_height(self, xy):
+        """Top of round wires resting on the retina: d/2 + sqrt((d/2)^2 - s^2) inside."""
+        h = np.full(len(xy), -np.inf)
+        for w in self.wires:
+            s = _distance_to_segment(xy, np.asarray(w.start), np.asarray(w.end))
+            a = 0.5 * w.diameter
+            top = a + np.sqrt(np.clip(a * a - s * s, 0.0, None))
+            h = np.maximum(h, np.where(s < a, top, -np.inf))
+        return h
+
+
+def _distance_to_segment(xy: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ab = b - a
+    t = np.clip((xy - a) @ ab / (ab @ ab), 0.0, 1.0)
+    return np.linalg.norm(xy - (a + t[:, None] * ab), axis=1)
+
+
+def _triangle_wires(side: float, length: float, diameter: float):
+    """Three wires on the sides of an equilateral triangle centred on the fovea, each extended
+    beyond the corners to ``length``; the corners (wire crossings) are the fiducials."""
+    corners = side / np.sqrt(3) * np.array(
+        [[np.cos(a), np.sin(a)] for a in np.deg2rad([90.0, 210.0, 330.0])])
+    wires = []
+    for i in range(3):
+        a, b = corners[i], corners[(i + 1) % 3]
+        u = (b - a) / side
+        pad = 0.5 * (length - side)
+        wires.append(Wire(tuple(a - pad * u), tuple(b + pad * u), diameter))
+    return tuple(wires), tuple(map(tuple, corners))
+
+
+def _star_wires(n_outer: int, ring: float, length: float, diameter: float):
+    """A central wire plus ``n_outer`` radial wires on a ring; fiducials at their midpoints."""
+    mids = [np.zeros(2)] + [ring * np.array([np.cos(a), np.sin(a)])
+                            for a in np.linspace(0, 2 * np.pi, n_outer, endpoint=False)]
+    wires = []
+    for m in mids:
+        u = m / np.linalg.norm(m) if np.linalg.norm(m) > 0 else np.array([1.0, 0.0])
+        wires.append(Wire(tuple(m - 0.5 * length * u), tuple(m + 0.5 * length * u), diameter))
+    return tuple(wires), tuple(map(tuple, mids))
+
+
+def model_eye() -> EyeSpec:
+    """The Lankenau phantom of seed 000: R = 9.356 mm (its iiOCT fit), fovea, ONH, vessels,
+    three 50 µm x 5 mm tungsten wires in a triangle in the macula."""
+    wires, fid = _triangle_wires(side=3.0e-3, length=5.0e-3, diameter=50e-6)
+    return EyeSpec(name="model_eye", radius=9.356e-3, wires=wires, fiducials_xy=fid)
+
+
+def porcine() -> EyeSpec:
+    """The ex vivo porcine eye of seed 000: R = 10.706 mm, no fovea, ONH, seven 100 µm x 2 mm
+    wires; the central wire stands in for the fovea."""
+    wires, fid = _star_wires(n_outer=6, ring=2.5e-3, length=2.0e-3, diameter=100e-6)
+    return EyeSpec(name="porcine", radius=10.706e-3, pit_depth=0.0, onh=(4.5e-3, 0.5e-3),
+                   cup_radius=0.6e-3, rim_radius=1.0e-3, wires=wires, fiducials_xy=fid,
+                   fovea_is_wire=True)
+
+
+PRESETS = {"model_eye": model_eye, "porcine": porcine}
+
+
+def preset(name: str) -> EyeSpec:
+    """An eye preset by name; raises UnknownNameError naming the valid choices."""
+    if name not in PRESETS:
+        raise UnknownNameError(f"unknown eye {name!r}; expected one of {sorted(PRESETS)}")
+    return PRESETS[name]()

@@ -1,0 +1,46 @@
+"""Analytic clouds built by the tests: spherical caps, pits, rigid motions."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+
+def grid_xy(half: float, n: int) -> np.ndarray:
+    """(n*n, 2) square grid over [-half, half]^2 [m]."""
+    g = np.linspace(-half, half, n)
+    return np.stack(np.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2)
+
+
+def cap(radius: float, xy: np.ndarray, center=(0.0, 0.0, 0.0), depth=None) -> np.ndarray:
+    """Lower spherical cap (bowl opening +z) over xy offsets from the centre; ``depth(xy)`` (N,)
+    pushes points radially outward (a pit) [m]."""
+    c = np.asarray(center, dtype=float)
+    z = -np.sqrt(radius ** 2 - np.sum(xy ** 2, axis=1))
+    p = np.column_stack([xy, z])
+    if depth is not None:
+        p += depth(xy)[:, None] * p / radius
+    return p + c
+
+
+def gaussian_pit(depth: float, sigma: float, at=(0.0, 0.0)):
+    """depth(xy) of a Gaussian pit [m]."""
+    at = np.asarray(at)
+    return lambda xy: depth * np.exp(-np.sum((xy - at) ** 2, axis=1) / (2 * sigma ** 2))
+
+
+def rigid(rotvec, t) -> np.ndarray:
+    """4x4 transform from a rotation vector [rad] and a translation [m]."""
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(rotvec).as_matrix()
+    T[:3, 3] = t
+    return T
+
+
+def apply(T: np.ndarray, p: np.ndarray) -> np.ndarray:
+    return np.asarray(p) @ T[:3, :3].T + T[:3, 3]
+
+
+def rotation_angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:
+    """Angle of R_a R_b^T [deg]."""
+    return float(np.rad2deg(Rotation.from_matrix(R_a @ R_b.T).magnitude()))

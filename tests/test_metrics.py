@@ -1,0 +1,88 @@
+import numpy as np
+import pytest
+
+from analytic import apply, grid_xy, rigid
+from octreg import (InvalidCloudError, TooFewPointsError, chamfer_distance, crop_to_cylinder,
+                    mfme, nearest_distances, overlap_radius, target_registration_error)
+from octreg.metrics import coverage_radius
+
+
+def test_mfme_by_hand():
+    a = [[0, 0, 0], [1, 0, 0]]
+    b = [[3, 4, 0], [1, 0, 1]]
+    assert mfme(a, b) == pytest.approx((5 + 1) / 2)
+
+
+def test_chamfer_by_hand():
+    a = np.array([[0.0, 0, 0], [1, 0, 0]])
+    b = np.array([[0.0, 0, 1]])
+    expected = 0.5 * (1 + np.sqrt(2)) / 2 + 0.5 * 1.0          # eq. 8
+    assert chamfer_distance(a, b) == pytest.approx(expected)
+    assert chamfer_distance(b, a) == pytest.approx(expected)    # symmetric
+
+
+def test_chamfer_of_identical_clouds_is_zero():
+    p = np.random.default_rng(0).normal(size=(50, 3))
+    assert chamfer_distance(p, p) == 0.0
+
+
+def _planes():
+    """a: 10 x 10 grid plane; b: the same grid restricted to a 6 x 6 square, 10 µm above."""
+    a = np.column_stack([grid_xy(5.0, 41), np.zeros(41 * 41)])
+    b = a[(np.abs(a[:, 0]) <= 3.0) & (np.abs(a[:, 1]) <= 3.0)] + [0, 0, 1e-5]
+    return a, b
+
+
+def test_crop_removes_the_regions_covered_by_one_cloud_only():
+    a, b = _planes()
+    assert chamfer_distance(a, b) > 0.3                         # a's margin counts as error
+    assert chamfer_distance(a, b, crop_radius="auto") == pytest.approx(1e-5)
+
+
+def test_auto_radius_is_the_largest_common_coverage():
+    a, b = _planes()
+    axis = np.zeros(2)
+    assert coverage_radius(a, axis) == pytest.approx(5.0, rel=0.01)
+    assert overlap_radius(a, b, axis) == pytest.approx(3.0, rel=0.01)
+    ca, cb = crop_to_cylinder(a, b, "auto", axis)
+    r = overlap_radius(a, b, axis)
+    assert np.linalg.norm(ca[:, :2], axis=1).max() <= r
+    assert np.linalg.norm(cb[:, :2], axis=1).max() <= r
+    assert len(ca) == len(cb)                                   # same grid inside the disc
+
+
+def test_crop_with_a_given_radius_and_axis():
+    a, b = _planes()
+    ca, cb = crop_to_cylinder(a, b, 1.0, axis_xy=[1.0, 1.0])
+    assert np.linalg.norm(ca[:, :2] - 1.0, axis=1).max() <= 1.0
+    assert len(ca) == len(cb) > 0
+
+
+def test_tre_of_a_known_transform():
+    p = np.random.default_rng(1).normal(size=(5, 3))
+    T = rigid([0, 0, 0.1], [1e-3, 0, 0])
+    np.testing.assert_allclose(target_registration_error(T, p, apply(T, p)), 0.0, atol=1e-15)
+    shifted = apply(T, p) + [0, 3e-6, 4e-6]
+    np.testing.assert_allclose(target_registration_error(T, p, shifted), 5e-6)
+
+
+def test_nearest_distances():
+    d = nearest_distances([[0, 0, 0], [0, 0, 2]], [[0, 0, 0.5]])
+    np.testing.assert_allclose(d, [0.5, 1.5])
+
+
+def test_metric_errors():
+    with pytest.raises(InvalidCloudError, match="same number"):
+        mfme(np.zeros((3, 3)), np.zeros((2, 3)))
+    with pytest.raises(TooFewPointsError):
+        chamfer_distance(np.zeros((0, 3)), np.zeros((4, 3)))
+    with pytest.raises(InvalidCloudError, match="finite"):
+        chamfer_distance([[np.nan, 0, 0]], np.zeros((4, 3)))
+    with pytest.raises(InvalidCloudError, match="do not overlap"):
+        chamfer_distance(np.zeros((4, 3)), np.ones((4, 3)), crop_radius="auto")
+    with pytest.raises(TooFewPointsError, match="within"):
+        crop_to_cylinder(np.zeros((4, 3)), np.ones((4, 3)), 0.1, axis_xy=[5.0, 5.0])
+    with pytest.raises(InvalidCloudError, match="crop_radius"):
+        crop_to_cylinder(np.zeros((4, 3)), np.zeros((4, 3)), -1.0, axis_xy=[0.0, 0.0])
+    with pytest.raises(InvalidCloudError, match="matching"):
+        target_registration_error(np.eye(4), np.zeros((2, 3)), np.zeros((3, 3)))

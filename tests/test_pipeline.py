@@ -1,0 +1,71 @@
+import numpy as np
+import pytest
+
+from octreg import (InvalidCloudError, Landmarks, RegistrationConfig, SurfaceCloud, register)
+from sim.eye import preset
+from sim.synthetic import PairSettings, make_pair
+
+SETTINGS = PairSettings(iioct_spacing=100e-6, oct_grid=(256, 96))
+
+
+def _clouds(pair):
+    def cloud(m):
+        return SurfaceCloud(m.points, Landmarks.from_array(m.landmarks), m.fiducials)
+    return cloud(pair.source), cloud(pair.target)
+
+
+@pytest.fixture(scope="module", params=["model_eye", "porcine"])
+def runs(request):
+    pair = make_pair(preset(request.param), np.random.default_rng(7), SETTINGS)
+    src, tgt = _clouds(pair)
+    return pair, {cc: register(src, tgt, RegistrationConfig(curvature_correction=cc))
+                  for cc in (False, True)}
+
+
+def test_cc_restores_the_iioct_radius(runs):
+    pair, r = runs
+    on = r[True]
+    assert abs(on.sphere_target.radius - pair.truth.radius) < 15e-6
+    assert on.sphere_source.radius > 2 * pair.truth.radius            # flattened display
+    assert abs(on.sphere_corrected.radius - on.sphere_target.radius) < 20e-6
+    assert r[False].sphere_corrected is r[False].sphere_source
+
+
+def test_cc_lowers_chamfer_and_fiducial_error(runs):
+    pair, r = runs
+    assert r[True].chamfer < 0.5 * r[False].chamfer
+    assert r[True].mfme < r[False].mfme
+    tre = np.linalg.norm(r[True].map_points(pair.truth.fiducials_oct)
+                         - pair.truth.fiducials_world, axis=1)
+    assert tre.mean() < 100e-6
+
+
+def test_result_holds_every_stage(runs):
+    pair, r = runs
+    res = r[True]
+    n = len(pair.source.points)
+    for cloud in (res.raw, res.corrected, res.aligned, res.registered):
+        assert cloud.shape == (n, 3)
+    assert set(res.timings_s) == {"sphere_fit", "curvature_correction", "initial_alignment",
+                                  "icp", "metrics"}
+    np.testing.assert_allclose(res.registered, res.map_points(res.raw), atol=1e-12)
+    assert res.T_target_source.shape == (4, 4) and res.icp.iterations >= 1
+    np.testing.assert_allclose(res.landmarks_registered.fovea, pair.target.landmarks[0],
+                               atol=100e-6)
+
+
+def test_same_input_same_result():
+    pair = make_pair(preset("model_eye"), np.random.default_rng(3), SETTINGS)
+    again = make_pair(preset("model_eye"), np.random.default_rng(3), SETTINGS)
+    np.testing.assert_array_equal(pair.source.points, again.source.points)
+    a = register(*_clouds(pair))
+    b = register(*_clouds(again))
+    np.testing.assert_allclose(a.T_target_source, b.T_target_source, rtol=0, atol=1e-12)
+    assert a.chamfer == pytest.approx(b.chamfer, rel=1e-9)
+
+
+def test_surface_cloud_validates():
+    with pytest.raises(InvalidCloudError, match="Landmarks"):
+        SurfaceCloud(np.zeros((20, 3)), None)
+    with pytest.raises(InvalidCloudError, match="at least 10"):
+        SurfaceCloud(np.zeros((5, 3)), Landmarks(np.zeros(3), np.ones(3)))

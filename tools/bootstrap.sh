@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# Set up (or update) eyesim's virtual environment in ./.venv.
+#   tools/bootstrap.sh          runtime dependencies
+#   tools/bootstrap.sh --test   runtime + test dependencies
+# System libraries that the wheels load at import (open3d needs libusb-1.0-0 and friends) are
+# installed with apt-get when run as root; otherwise the script stops and names them.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+extra=""
+[ "${1:-}" = "--test" ] && extra="[test]"
+PYTHON="${PYTHON:-python3}"
+
+# shared library -> Debian package that provides it
+declare -A LIBS=(
+  [libusb-1.0.so.0]=libusb-1.0-0
+  [libgomp.so.1]=libgomp1
+  [libGL.so.1]=libgl1
+  [libEGL.so.1]=libegl1
+  [libX11.so.6]=libx11-6
+  [libudev.so.1]=libudev1
+)
+
+missing_packages() {
+  local lib
+  for lib in "${!LIBS[@]}"; do
+    ldconfig -p 2>/dev/null | grep -q "$lib" || echo "${LIBS[$lib]}"
+  done | sort -u
+}
+
+need_venv_module() {
+  "$PYTHON" -c "import ensurepip, venv" >/dev/null 2>&1 || echo "python3-venv"
+}
+
+pkgs="$(missing_packages) $(need_venv_module)"
+pkgs="$(echo $pkgs)"
+if [ -n "$pkgs" ]; then
+  if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null; then
+    echo "eyesim: installing system packages: $pkgs"
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $pkgs >/dev/null
+  else
+    echo "eyesim: missing system packages: $pkgs" >&2
+    echo "        install them first, e.g.: sudo apt-get install $pkgs" >&2
+    exit 1
+  fi
+fi
+
+if ! "$PYTHON" -c 'import sys; sys.exit(sys.version_info < (3, 11))'; then
+  echo "eyesim: Python >= 3.11 is required, $PYTHON is $("$PYTHON" --version 2>&1)" >&2
+  exit 1
+fi
+
+[ -x .venv/bin/python ] || "$PYTHON" -m venv .venv
+.venv/bin/python -m pip install -q --disable-pip-version-check --upgrade pip
+.venv/bin/python -m pip install -q --disable-pip-version-check -e ".${extra}"
