@@ -62,6 +62,16 @@ class RegistrationResult:
 
 
 @dataclass(frozen=True)
+class _Stop:
+    """When a stage ends: iterations, open3d's fitness / RMSE changes, largest point motion."""
+
+    max_iterations: int
+    fitness: float
+    rmse: float
+    motion: float
+
+
+@dataclass(frozen=True)
 class _Target:
     points: np.ndarray
     normals: np.ndarray
@@ -71,22 +81,27 @@ class _Target:
 def icp_point_to_plane(src, tgt, T_init=None, max_distance: float = 20e-6,
                        max_iterations: int = 100, relative_rmse: float = 1e-6,
                        relative_fitness: float = 1e-6, coarse_distance: float | None = 640e-6,
-                       max_source_points: int | None = 20000,
-                       normal_neighbours: int = 30) -> RegistrationResult:
+                       max_source_points: int | None = 10000,
+                       normal_neighbours: int = 30,
+                       min_motion: float = 0.1e-6) -> RegistrationResult:
     """Register (N, 3) ``src`` onto (M, 3) ``tgt`` [m] by point-to-plane ICP (eq. 6).
 
-    coarse_distance=None runs the paper's single stage on the whole source.
+    coarse_distance=None runs the paper's single stage; max_source_points=None uses the whole
+    source; a stage also ends when an update moves no source point by more than ``min_motion``
+    [m] (0 for open3d's criteria alone).
     """
     src = as_points(src, "icp source", min_points=_MIN_CORRESPONDENCES)
     tgt = as_points(tgt, "icp target", min_points=max(_MIN_CORRESPONDENCES, 3))
     T = np.eye(4) if T_init is None else as_transform(T_init, "T_init")
     _check_parameters(max_distance, max_iterations, coarse_distance)
     target = _prepare_target(tgt, normal_neighbours)
-    total = 0
+    total, subsets = 0, {}
     for distance, n_points, iters in _schedule(max_distance, coarse_distance, max_iterations,
                                                max_source_points):
-        T, n = _icp_stage(_subsample(src, n_points), target, T, distance, iters,
-                          relative_fitness, relative_rmse)
+        if n_points not in subsets:
+            subsets[n_points] = _subsample(src, n_points)
+        stop = _Stop(iters, relative_fitness, relative_rmse, min_motion)
+        T, n = _icp_stage(subsets[n_points], target, T, distance, stop)
         total += n
     return _evaluate(src, target, T, max_distance, total)
 
@@ -126,14 +141,16 @@ def _schedule(max_distance, coarse_distance, max_iterations, max_source_points):
 
 
 def _subsample(points: np.ndarray, n_max: int | None) -> np.ndarray:
-    """At most about n_max points, one per cell of a uniform grid (deterministic, uniform)."""
+    """At most about n_max points, the first of each cell of a uniform grid (deterministic)."""
     if n_max is None or len(points) <= n_max:
         return points
     extent = np.sort(np.ptp(points, axis=0))[::-1]
     cell = np.sqrt(extent[0] * extent[1] / n_max)
     while True:
         keys = np.floor((points - points.min(axis=0)) / cell).astype(np.int64)
-        _, first = np.unique(keys, axis=0, return_index=True)
+        span = keys.max(axis=0) + 1
+        flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]
+        _, first = np.unique(flat, return_index=True)
         if len(first) <= n_max:
             return points[np.sort(first)]
         cell *= 1.1
@@ -146,25 +163,31 @@ def _correspondences(moved: np.ndarray, target: _Target, distance: float):
     return ok, idx[ok], d[ok]
 
 
-def _icp_stage(src, target, T, distance, max_iterations, rel_fitness, rel_rmse):
+def _icp_stage(src, target, T, distance, stop: _Stop):
     """One open3d-equivalent ICP run at a fixed correspondence distance; returns (T, updates)."""
     moved = transform_points(T, src)
     ok, idx, d = _correspondences(moved, target, distance)
     fitness, rmse = _fit_stats(ok, d)
-    for it in range(max_iterations):
+    for it in range(stop.max_iterations):
         if len(idx) < _MIN_CORRESPONDENCES:
             raise RegistrationFailedError(
                 f"icp: expected >= {_MIN_CORRESPONDENCES} correspondences within "
                 f"{distance * 1e6:.0f} µm, got {len(idx)}; is T_init close enough?")
         update = _solve_update(moved[ok], target.points[idx], target.normals[idx])
         T = update @ T
-        moved = transform_points(update, moved)
+        before, moved = moved, transform_points(update, moved)
         ok, idx, d = _correspondences(moved, target, distance)
         new_fitness, new_rmse = _fit_stats(ok, d)
-        if abs(new_fitness - fitness) < rel_fitness and abs(new_rmse - rmse) < rel_rmse:
+        if (abs(new_fitness - fitness) < stop.fitness and abs(new_rmse - rmse) < stop.rmse) \
+                or _max_motion(before, moved) < stop.motion:
             return T, it + 1
         fitness, rmse = new_fitness, new_rmse
-    return T, max_iterations
+    return T, stop.max_iterations
+
+
+def _max_motion(before: np.ndarray, after: np.ndarray) -> float:
+    """Largest displacement [m] of any source point in one update."""
+    return float(np.sqrt(np.max(np.sum((after - before) ** 2, axis=1))))
 
 
 def _fit_stats(ok: np.ndarray, d: np.ndarray) -> tuple[float, float]:

@@ -62,7 +62,7 @@ class ICPConfig:
     relative_rmse: float = 1e-6
     relative_fitness: float = 1e-6
     coarse_distance: float | None = 80e-6
-    max_source_points: int | None = 20000
+    max_source_points: int | None = 10000
 
 
 @dataclass(frozen=True)

@@ -80,7 +80,7 @@ def test_agrees_with_open3d_registration_icp(eye_pair):
     T_off = _about(FOVEA, np.deg2rad(0.1) * _axis([1, 0, 0]), [10e-6, -5e-6, 15e-6])
     src = apply(np.linalg.inv(T_off), src_true)
     ours = icp_point_to_plane(src, tgt, max_distance=100e-6, coarse_distance=None,
-                              max_source_points=None, max_iterations=30)
+                              max_source_points=None, max_iterations=30, min_motion=0.0)
     pcd_s = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src))
     pcd_t = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(tgt))
     pcd_t.normals = o3d.utility.Vector3dVector(estimate_normals(tgt))
