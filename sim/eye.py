@@ -28,6 +28,46 @@ class Wire:
 
 
 @dataclass(frozen=True)
+class AnteriorSegment:
+    """Refracting surfaces of a closed-sky eye on the visual axis [m].
+
+    Apex distances are measured from the cornea apex toward the retina; radii are signed: > 0
+    convex toward the pupil (centre on the retina side), < 0 convex toward the retina.
+    Semi-apertures bound each surface laterally (cornea: limbus; lens: pupil).
+    """
+
+    axial_length: float = 23.0e-3            # cornea apex to fovea
+    cornea_front_radius: float = 7.8e-3
+    cornea_back_radius: float = 6.5e-3
+    cornea_thickness: float = 0.55e-3
+    cornea_semi_aperture: float = 5.5e-3
+    anterior_chamber: float = 3.05e-3        # cornea back apex to lens front apex
+    lens_front_radius: float = 10.2e-3
+    lens_back_radius: float = -6.0e-3
+    lens_thickness: float = 4.0e-3
+    lens_semi_aperture: float = 3.5e-3
+    n_cornea: float = 1.3771
+    n_aqueous: float = 1.3374
+    n_lens: float = 1.42
+    n_vitreous: float = 1.336
+
+    def surfaces(self) -> tuple[tuple[str, float, float, float, float, float], ...]:
+        """(name, apex depth below the cornea apex, signed radius, semi-aperture, n before,
+        n after) of each surface, in the order a beam from outside meets them."""
+        cb = self.cornea_thickness
+        lf = cb + self.anterior_chamber
+        lb = lf + self.lens_thickness
+        return (("cornea_front", 0.0, self.cornea_front_radius, self.cornea_semi_aperture,
+                 1.0, self.n_cornea),
+                ("cornea_back", cb, self.cornea_back_radius, self.cornea_semi_aperture,
+                 self.n_cornea, self.n_aqueous),
+                ("lens_front", lf, self.lens_front_radius, self.lens_semi_aperture,
+                 self.n_aqueous, self.n_lens),
+                ("lens_back", lb, self.lens_back_radius, self.lens_semi_aperture,
+                 self.n_lens, self.n_vitreous))
+
+
+@dataclass(frozen=True)
 class EyeSpec:
     """Geometry of one eye [m]. ``onh`` is the optic nerve head centre (x, y); nasal is +x."""
 
@@ -47,20 +87,25 @@ class EyeSpec:
     wires: tuple[Wire, ...] = ()
     fiducials_xy: tuple[tuple[float, float], ...] = ()
     fovea_is_wire: bool = False
+    anterior: AnteriorSegment = AnteriorSegment()
 
-    def height(self, xy: np.ndarray) -> np.ndarray:
-        """Feature height h (N,) [m] at tangent coordinates xy (N, 2) [m]."""
+    def height(self, xy: np.ndarray, wires: bool = True) -> np.ndarray:
+        """Feature height h (N,) [m] at tangent coordinates xy (N, 2) [m]; wires=False leaves
+        out the fiducial wires (the MuJoCo scene models them as capsules)."""
         xy = np.asarray(xy, dtype=float)
         h = -self.pit_depth * np.exp(-np.sum(xy ** 2, axis=1) / (2 * self.pit_sigma ** 2))
         h += self._onh_height(xy) + self._vessel_height(xy)
-        return np.maximum(h, self._wire_height(xy))
+        return h + self._wire_height(xy) if wires else h
 
-    def surface(self, xy: np.ndarray) -> np.ndarray:
+    def surface(self, xy: np.ndarray, wires: bool = True) -> np.ndarray:
         """Retina points (N, 3) [m] in the eye frame at tangent coordinates xy (N, 2)."""
+        return (self.radius - self.height(xy, wires))[:, None] * self.directions(xy)
+
+    def directions(self, xy: np.ndarray) -> np.ndarray:
+        """Unit vectors (N, 3) from the eye centre toward tangent coordinates xy (N, 2)."""
         xy = np.asarray(xy, dtype=float)
         ray = np.column_stack([xy, np.full(len(xy), -self.radius)])
-        ray /= np.linalg.norm(ray, axis=1, keepdims=True)
-        return (self.radius - self.height(xy))[:, None] * ray
+        return ray / np.linalg.norm(ray, axis=1, keepdims=True)
 
     def landmarks_xy(self) -> np.ndarray:
         """(2, 2) tangent coordinates of the fovea (or its stand-in wire) and the ONH centre."""
@@ -84,13 +129,13 @@ class EyeSpec:
         return h
 
     def _wire_height(self, xy):
-        """Top of round wires resting on the retina: d/2 + sqrt((d/2)^2 - s^2) inside."""
-        h = np.full(len(xy), -np.inf)
+        """Top of round wires resting on the retina, above it: d/2 + sqrt((d/2)^2 - s^2)."""
+        h = np.zeros(len(xy))
         for w in self.wires:
             s = _distance_to_segment(xy, np.asarray(w.start), np.asarray(w.end))
             a = 0.5 * w.diameter
             top = a + np.sqrt(np.clip(a * a - s * s, 0.0, None))
-            h = np.maximum(h, np.where(s < a, top, -np.inf))
+            h = np.maximum(h, np.where(s < a, top, 0.0))
         return h
 
 
@@ -136,9 +181,14 @@ def porcine() -> EyeSpec:
     """The ex vivo porcine eye of seed 000: R = 10.706 mm, no fovea, ONH, seven 100 µm x 2 mm
     wires; the central wire stands in for the fovea."""
     wires, fid = _star_wires(n_outer=6, ring=2.5e-3, length=2.0e-3, diameter=100e-6)
+    anterior = AnteriorSegment(axial_length=23.9e-3, cornea_front_radius=8.3e-3,
+                               cornea_back_radius=7.4e-3, cornea_thickness=0.9e-3,
+                               cornea_semi_aperture=6.0e-3, anterior_chamber=2.4e-3,
+                               lens_front_radius=8.0e-3, lens_back_radius=-5.5e-3,
+                               lens_thickness=7.5e-3, lens_semi_aperture=4.0e-3)
     return EyeSpec(name="porcine", radius=10.706e-3, pit_depth=0.0, onh=(4.5e-3, 0.5e-3),
                    cup_radius=0.6e-3, rim_radius=1.0e-3, wires=wires, fiducials_xy=fid,
-                   fovea_is_wire=True)
+                   fovea_is_wire=True, anterior=anterior)
 
 
 PRESETS = {"model_eye": model_eye, "porcine": porcine}

@@ -22,7 +22,8 @@ def test_features_have_their_specified_size():
     eye = model_eye()
     assert eye.height(np.zeros((1, 2)))[0] == pytest.approx(-eye.pit_depth, rel=1e-3)
     assert eye.height(np.array([eye.onh]))[0] == pytest.approx(-eye.cup_depth, rel=0.01)
-    top = eye.height(np.asarray(eye.fiducials_xy))
+    fid = np.asarray(eye.fiducials_xy)
+    top = eye.height(fid) - eye.height(fid, wires=False)
     np.testing.assert_allclose(top, 50e-6, rtol=1e-9)            # the top of a 50 µm wire
 
 
