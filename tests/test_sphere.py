@@ -56,6 +56,7 @@ def test_features_do_not_bias_the_robust_fit():
 @given(radius=st.floats(5e-3, 40e-3), half=st.floats(1e-3, 4e-3),
        cx=st.floats(-0.1, 0.1), cy=st.floats(-0.1, 0.1), cz=st.floats(-0.1, 0.1))
 def test_any_exact_cap_is_recovered(radius, half, cx, cy, cz):
+    half = min(half, 0.6 * radius)                        # the square's corners stay on the cap
     c = np.array([cx, cy, cz])
     s = fit_sphere(cap(radius, grid_xy(half, 30), c))
     assert abs(s.radius - radius) < 1e-9 * radius / 1e-3
