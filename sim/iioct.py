@@ -7,8 +7,7 @@ a distance: it returns an A-scan intensity profile (the retinal layers below the
 an additive noise floor), which ``octreg.mscan_distances`` segments like any M-scan. Signal
 strength falls with distance (the working-distance roll-off) and with the incidence angle;
 where the surface peak no longer reaches the segmentation threshold the A-scan is empty — a
-dropout (full scale is 1.2 x the surface peak, the threshold half of full scale: samples whose
-relative amplitude is below ~0.6 drop out).
+dropout (``detection_amplitude`` is the relative amplitude that just meets the threshold).
 
 The device divides the optical path by the index of the medium it is calibrated for
 (``assumed_index``), so a medium of another index scales the measured distance.
@@ -40,9 +39,10 @@ class IioctSpec:
     distance_noise: float = 5e-6          # [m] Gaussian, before pixel quantisation
     medium_index: float = 1.336           # index the beam travels in (vitreous; 1.0 open-sky)
     assumed_index: float = 1.336          # index the device is calibrated for
-    rolloff_distance: float = 10e-3       # [m] amplitude exp(-(d / L)^2)
-    incidence_exponent: float = 2.0       # amplitude cos(theta)^k
-    noise_floor: float = 0.04             # additive Gaussian noise, relative to full scale
+    rolloff_distance: float = 12e-3       # [m] amplitude exp(-(d / L)^2)
+    incidence_exponent: float = 1.0       # amplitude cos(theta)^k (diffuse-ish retina)
+    detection_amplitude: float = 0.3      # relative surface amplitude that meets the threshold
+    noise_floor: float = 0.01             # additive Gaussian noise, relative amplitude
     threshold: int = 128                  # segmentation threshold of the uint8 M-scan
 
     @property
@@ -114,7 +114,8 @@ def render_mscan(distance: np.ndarray, cos_incidence: np.ndarray, rng: np.random
     depth = edges[None, :] - np.nan_to_num(measured)[:, None]
     signal = amplitude[:, None] * _layer_profile(depth)
     signal += rng.normal(scale=spec.noise_floor, size=signal.shape)
-    return np.clip(np.rint(signal * 255.0 / 1.2), 0, 255).astype(np.uint8)
+    gain = spec.threshold / spec.detection_amplitude           # strong surfaces saturate
+    return np.clip(np.rint(signal * gain), 0, 255).astype(np.uint8)
 
 
 def _layer_profile(depth: np.ndarray) -> np.ndarray:

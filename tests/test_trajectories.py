@@ -1,0 +1,75 @@
+import numpy as np
+import pytest
+
+from sim.errors import UnknownNameError
+from sim.trajectories import SPACINGS, pattern, plan, spacing_value, subsample
+
+ONH = (4.0e-3, 0.3e-3)
+RATE = 40.0                                     # seed 000's timing example
+
+
+@pytest.mark.parametrize("name, s, seconds", [("T1", "S1", 1010), ("T2", "S1", 344),
+                                               ("T1", "S3", 29), ("T2", "S3", 16)])
+def test_acquisition_times_match_seed_000(name, s, seconds):
+    v = spacing_value(s)
+    p = pattern(name, v, ONH)
+    assert p.acquisition_time(v * RATE) == pytest.approx(seconds, rel=0.015, abs=1.0)
+    assert subsample(pattern(name, 50e-6, ONH), v).acquisition_time(v * RATE) == \
+        pytest.approx(seconds, rel=0.015, abs=1.0)
+
+
+@pytest.mark.parametrize("spacing", SPACINGS.values())
+def test_samples_are_spaced_along_the_path(spacing):
+    p = pattern("T2", spacing, ONH)
+    for lid in np.unique(p.line):
+        step = np.linalg.norm(np.diff(p.xy[p.line == lid], axis=0), axis=1)
+        # about S: grid lines fit the field, and chords of the tight first spiral turn are short
+        assert step.max() < 1.06 * spacing and np.percentile(np.abs(step / spacing - 1), 95) < 0.06
+
+
+def test_t1_covers_the_field_and_the_onh():
+    p = pattern("T1", 150e-6, ONH)
+    assert np.allclose(p.xy.min(axis=0), -5e-3) and np.allclose(p.xy.max(axis=0), 5e-3)
+    assert np.min(np.linalg.norm(p.xy - ONH, axis=1)) < 150e-6
+
+
+def test_t2_parts():
+    p = pattern("T2", 50e-6, ONH)
+    spiral = p.row < 0
+    r = np.linalg.norm(p.xy[spiral], axis=1)
+    assert r[0] == 0.0 and r.max() == pytest.approx(5e-3, rel=1e-3)
+    angle = np.unwrap(np.arctan2(p.xy[spiral, 1], p.xy[spiral, 0])[1:])
+    assert (angle[-1] - angle[0]) / (2 * np.pi) == pytest.approx(5.0, abs=0.01)
+    patch = (~spiral) & (np.linalg.norm(p.xy - ONH, axis=1) < 1.5e-3)
+    np.testing.assert_allclose(p.xy[patch].mean(axis=0), ONH, atol=1e-6)
+
+
+def test_subsample_keeps_every_kth_row_and_sample():
+    dense = pattern("T1", 50e-6, ONH)
+    sub = subsample(dense, 300e-6)
+    direct = pattern("T1", 300e-6, ONH)
+    assert len(sub.xy) == len(direct.xy)
+    assert set(map(tuple, np.round(sub.xy, 9))) == set(map(tuple, np.round(direct.xy, 9)))
+    with pytest.raises(ValueError, match="multiple"):
+        subsample(dense, 70e-6)
+
+
+def test_unknown_names():
+    with pytest.raises(UnknownNameError, match="T1"):
+        pattern("T3", 50e-6, ONH)
+    with pytest.raises(UnknownNameError, match="S1"):
+        spacing_value("S4")
+
+
+def test_plan_open_sky_and_under_an_rcm():
+    p = pattern("T2", 300e-6, ONH)
+    T = np.eye(4)
+    T[:3, 3] = [0.1, 0.2, 0.05]
+    tips, beams = plan(p, T, standoff=3e-3)
+    targets = tips + 3e-3 * beams
+    np.testing.assert_allclose(np.linalg.norm(targets - T[:3, 3], axis=1), 10e-3, rtol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(beams, axis=1), 1.0)
+    rcm = T[:3, 3] + [0.0, -9e-3, 6e-3]
+    tips, beams = plan(p, T, standoff=3e-3, rcm_world=rcm)
+    through = np.cross(tips - rcm, beams)                  # the beam line passes the RCM
+    assert np.abs(through).max() < 1e-15
