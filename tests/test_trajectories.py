@@ -39,7 +39,7 @@ def test_t2_parts():
     r = np.linalg.norm(p.xy[spiral], axis=1)
     assert r[0] == 0.0 and r.max() == pytest.approx(5e-3, rel=1e-3)
     angle = np.unwrap(np.arctan2(p.xy[spiral, 1], p.xy[spiral, 0])[1:])
-    assert (angle[-1] - angle[0]) / (2 * np.pi) == pytest.approx(5.0, abs=0.01)
+    assert angle[-1] / (2 * np.pi) == pytest.approx(5.0, abs=0.01)         # from theta = 0
     patch = (~spiral) & (np.linalg.norm(p.xy - ONH, axis=1) < 1.5e-3)
     np.testing.assert_allclose(p.xy[patch].mean(axis=0), ONH, atol=1e-6)
 
