@@ -47,9 +47,11 @@ def test_t2_parts():
 def test_subsample_keeps_every_kth_row_and_sample():
     dense = pattern("T1", 50e-6, ONH)
     sub = subsample(dense, 300e-6)
-    direct = pattern("T1", 300e-6, ONH)
-    assert len(sub.xy) == len(direct.xy)
-    assert set(map(tuple, np.round(sub.xy, 9))) == set(map(tuple, np.round(direct.xy, 9)))
+    assert len(sub.xy) == 34 * 34                               # rows/samples 0, 6, ..., 198
+    np.testing.assert_allclose(np.unique(np.round(sub.xy[:, 1], 12)),
+                               -5e-3 + 300e-6 * np.arange(34), atol=1e-12)
+    dense_set = set(map(tuple, np.round(dense.xy, 12)))
+    assert all(tuple(p) in dense_set for p in np.round(sub.xy, 12))
     with pytest.raises(ValueError, match="multiple"):
         subsample(dense, 70e-6)
 
