@@ -1,0 +1,244 @@
+"""Tip paths executed by a robot, with the tip pose sampled at the iiOCT rate.
+
+A path is a polyline of tip waypoints (N, 3) [m] in the world frame, run at a constant speed.
+IK (pinocchio, warm-started along the path) turns tip positions into joint targets; then
+
+- physics mode: MuJoCo integrates the robot under its position servos. The setpoint of each
+  servo is the joint path interpolated linearly between IK knots (the samples and the path's
+  corners) and read ``kv / kp`` seconds ahead: velocity feed-forward through the position
+  setpoint, which cancels the servo's ramp lag. The controls of a whole chunk of steps are
+  computed at once and run by ``mujoco.rollout`` (no Python per physics step).
+- kinematic mode: the joints are set to the IK solutions at the sample times (no dynamics).
+
+Either way the rig sees the tip as a real one would: encoder readings (noise, quantisation) of
+the true joint positions, through pinocchio FK. The exact simulator pose (MuJoCo's tip site) is
+kept apart as ground truth. Seed 001's Cartesian controller is in ``servo_to``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from .errors import SimError
+from .kinematics import UnreachableTargetError
+from .robots.base import Rig
+
+DEFAULT_SPEED = 2e-3        # [m/s] tip speed of the iiOCT scans (seed 000)
+DEFAULT_RATE = 50.0         # [Hz] iiOCT A-scan rate of GEYEDANCE (seed 000)
+_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
+class MotionError(SimError, ValueError):
+    """A path or a motion parameter that cannot be executed."""
+
+
+@dataclass(frozen=True)
+class TipTrack:
+    """Tip poses at the sample times: positions (T, 3) [m], directions (T, 3) (unit +z of the
+    tip frame), both in the world frame, and joint positions (T, n) [m | rad]."""
+
+    positions: np.ndarray
+    directions: np.ndarray
+    joint_positions: np.ndarray
+
+
+@dataclass(frozen=True)
+class Acquisition:
+    """A sampled path: times (T,) [s]; positions, directions (T, 3) and joint_positions (T, n)
+    as the rig measures them (encoder readings through FK); commanded (T, 3) tip positions of
+    the path at those times; truth, the exact simulator poses; mode, "physics" | "kinematic"."""
+
+    times: np.ndarray
+    positions: np.ndarray
+    directions: np.ndarray
+    joint_positions: np.ndarray
+    commanded: np.ndarray
+    truth: TipTrack
+    mode: str
+
+
+@dataclass(frozen=True)
+class TimedPath:
+    """A polyline run at constant ``speed`` [m/s]: waypoints (N, 3) [m], their arrival times
+    (N,) [s]; ``duration`` [s] is the last."""
+
+    waypoints: np.ndarray
+    times: np.ndarray
+    speed: float
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1])
+
+    def at(self, t: np.ndarray) -> np.ndarray:
+        """Tip positions (T, 3) [m] at times t (T,) [s], held at the ends."""
+        t = np.asarray(t, dtype=float)
+        return np.column_stack([np.interp(t, self.times, self.waypoints[:, k])
+                                for k in range(3)])
+
+
+def timed_path(waypoints, speed: float = DEFAULT_SPEED) -> TimedPath:
+    """The waypoints (N >= 2, 3) [m] at constant speed [m/s]; repeated points are dropped."""
+    w = np.asarray(waypoints, dtype=float)
+    if w.ndim != 2 or w.shape[1] != 3 or not np.all(np.isfinite(w)):
+        raise MotionError(f"waypoints: expected a finite (N, 3) array [m], got shape {w.shape}")
+    if not (np.isfinite(speed) and speed > 0):
+        raise MotionError(f"speed: expected a positive speed [m/s], got {speed}")
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(w, axis=0), axis=1) > 0])
+    w = w[keep]
+    if len(w) < 2:
+        raise MotionError("waypoints: expected at least two distinct points, got "
+                          f"{len(w)}")
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(w, axis=0), axis=1))])
+    return TimedPath(w, s / speed, float(speed))
+
+
+def acquire(rig: Rig, waypoints, rng: np.random.Generator, mode: str = "physics",
+            speed: float = DEFAULT_SPEED, rate: float = DEFAULT_RATE) -> Acquisition:
+    """Run the path with ``rig`` in ``mode`` ("physics" | "kinematic"), sampled at ``rate``
+    [Hz]; ``rng`` draws the encoder noise."""
+    if mode not in ("physics", "kinematic"):
+        raise MotionError(f"mode: expected 'physics' or 'kinematic', got {mode!r}")
+    if not (np.isfinite(rate) and rate > 0):
+        raise MotionError(f"rate: expected a positive sampling rate [Hz], got {rate}")
+    path = timed_path(waypoints, speed)
+    dt = rig.model.opt.timestep
+    count = int(np.floor(path.duration * rate + 1e-9)) + 1       # samples up to the end
+    steps = np.round(np.arange(count) / (rate * dt)).astype(int)
+    times = steps * dt
+    if mode == "kinematic":
+        q_true = solve_path(rig, path.at(times), times)
+    else:
+        q_true = _simulate(rig, path, times, steps)
+    return _acquisition(rig, path, times, q_true, rng, mode)
+
+
+def solve_path(rig: Rig, positions: np.ndarray, times: np.ndarray,
+               q0: np.ndarray | None = None) -> np.ndarray:
+    """IK (rig.spec.ik_joints) of world tip positions (K, 3) [m] along a path at times (K,);
+    each solve starts from the previous solutions extrapolated. Returns q (K, n)."""
+    R, t = rig.T_world_base[:3, :3], rig.T_world_base[:3, 3]
+    targets = (positions - t) @ R
+    q = np.empty((len(targets), len(rig.spec.joint_names)))
+    guess = np.array(rig.spec.home if q0 is None else q0, dtype=float)
+    for k, target in enumerate(targets):
+        if k >= 2 and times[k - 1] > times[k - 2]:
+            ratio = (times[k] - times[k - 1]) / (times[k - 1] - times[k - 2])
+            guess = q[k - 1] + ratio * (q[k - 1] - q[k - 2])
+        try:
+            q[k] = rig.kin.solve_ik(target, guess, joints=rig.spec.ik_joints).q
+        except UnreachableTargetError as err:
+            raise UnreachableTargetError(f"path at t = {times[k]:.3f} s: {err}") from None
+        guess = q[k]
+    return q
+
+
+def _simulate(rig: Rig, path: TimedPath, times: np.ndarray, steps: np.ndarray,
+              chunk: int = 20000) -> np.ndarray:
+    """True joint positions (T, n) at the sample steps of a physics run of ``path``."""
+    knot_t = np.union1d(times, path.times)
+    knot_q = solve_path(rig, path.at(knot_t), knot_t)
+    model, data = rig.model, mujoco.MjData(rig.model)
+    data.qpos[rig.qpos_adr] = knot_q[0]
+    data.ctrl[rig.actuator_ids] = knot_q[0]
+    mujoco.mj_forward(model, data)
+    state = np.empty(mujoco.mj_stateSize(model, _STATE))
+    mujoco.mj_getState(model, data, state, _STATE)
+    offset = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_TIME) + rig.qpos_adr
+    q = np.empty((len(steps), len(rig.qpos_adr)))
+    q[steps == 0] = knot_q[0]
+    ctrl = np.tile(data.ctrl, (chunk, 1))
+    for start in range(0, int(steps[-1]), chunk):
+        n = min(chunk, int(steps[-1]) - start)
+        t_ctrl = (start + np.arange(n)) * model.opt.timestep
+        for j, (aid, lead) in enumerate(zip(rig.actuator_ids, rig.servo_lead)):
+            ctrl[:n, aid] = np.interp(t_ctrl + lead, knot_t, knot_q[:, j])
+        states = rollout.rollout(model, data, state, ctrl[None, :n],
+                                 initial_warmstart=data.qacc_warmstart[None].copy())[0][0]
+        here = (steps > start) & (steps <= start + n)    # state i is after step start + i + 1
+        q[here] = states[steps[here] - start - 1][:, offset]
+        state = states[-1]
+    if not np.all(np.isfinite(q)):
+        raise SimError("physics mode: the simulation diverged (non-finite joint positions)")
+    return q
+
+
+@dataclass(frozen=True)
+class ServoResult:
+    """End of a ``servo_to`` run: q (n,) true and q_read (n,) encoder joint positions after
+    settling; position (3,) the measured tip when the loop stopped and its distance ``error``
+    [m] to the target; truth_position (3,) the exact tip after settling and truth_error [m];
+    time [s] when the loop stopped; iterations of the control loop."""
+
+    q: np.ndarray
+    q_read: np.ndarray
+    position: np.ndarray
+    error: float
+    truth_position: np.ndarray
+    truth_error: float
+    time: float
+    iterations: int
+
+
+def servo_to(rig: Rig, target, rng: np.random.Generator, q0=None, gain: float = 2.0,
+             tolerance: float = 1e-6, control_rate: float = 500.0, max_speed: float = 5e-3,
+             timeout: float = 30.0, settle: float = 0.05) -> ServoResult:
+    """Seed 001's controller in physics: q_dot = gain J+ (x_d - x) [gain 1/s] on the IK joints
+    (SHER: the stages), x from the encoders, until |x_d - x| < tolerance [m]; the tip speed is
+    capped at max_speed [m/s]; the servos integrate q_dot at ``control_rate`` [Hz]."""
+    x_d = np.asarray(target, dtype=float)
+    cols = np.array([rig.spec.joint_names.index(j) for j in rig.spec.ik_joints])
+    model, data = rig.model, mujoco.MjData(rig.model)
+    q_cmd = np.array(rig.spec.home if q0 is None else q0, dtype=float)
+    data.qpos[rig.qpos_adr] = q_cmd
+    data.ctrl[rig.actuator_ids] = q_cmd
+    substeps = max(1, int(round(1.0 / (control_rate * model.opt.timestep))))
+    period, R = substeps * model.opt.timestep, rig.T_world_base[:3, :3]
+    for it in range(int(np.ceil(timeout / period)) + 1):
+        q_read = rig.read_encoders(data.qpos[rig.qpos_adr], rng)
+        x = rig.measured_tip(q_read[None])[0][0]
+        error = x_d - x
+        if np.linalg.norm(error) < tolerance:
+            break
+        step = gain * error
+        step *= min(1.0, max_speed / np.linalg.norm(step))
+        q_dot = np.zeros_like(q_cmd)
+        q_dot[cols] = np.linalg.pinv(R @ rig.kin.jacobian(q_read)[:3, cols]) @ step  # eq. 2
+        q_cmd = rig.kin.clip(q_cmd + q_dot * period)
+        data.ctrl[rig.actuator_ids] = q_cmd + rig.servo_lead * q_dot
+        mujoco.mj_step(model, data, substeps)
+    else:
+        raise MotionError(f"servo_to: did not reach the target within {timeout} s; the tip "
+                          f"is still {np.linalg.norm(error) * 1e6:.2f} µm off")
+    return _settle(rig, data, rng, q_cmd, (x, x_d, it), settle)
+
+
+def _settle(rig, data, rng, q_cmd, stop, settle) -> ServoResult:
+    """Hold the last setpoint for ``settle`` [s]; stop = (measured tip, target, iterations)."""
+    (x, x_d, iterations), t_stop = stop, float(data.time)
+    data.ctrl[rig.actuator_ids] = q_cmd
+    mujoco.mj_step(rig.model, data, max(1, int(round(settle / rig.model.opt.timestep))))
+    q = data.qpos[rig.qpos_adr].copy()
+    truth = rig.true_tip(mujoco.MjData(rig.model), q[None])[0][0]
+    return ServoResult(q, rig.read_encoders(q, rng), x,
+                       float(np.linalg.norm(x_d - x)), truth,
+                       float(np.linalg.norm(x_d - truth)), t_stop, iterations)
+
+
+def _acquisition(rig, path, times, q_true, rng, mode) -> Acquisition:
+    q_read = rig.read_encoders(q_true, rng)
+    positions, directions = rig.measured_tip(q_read)
+    true_pos, true_dir = rig.true_tip(mujoco.MjData(rig.model), q_true)
+    truth = TipTrack(_frozen(true_pos), _frozen(true_dir), _frozen(q_true))
+    return Acquisition(_frozen(times), _frozen(positions), _frozen(directions), _frozen(q_read),
+                       _frozen(path.at(times)), truth, mode)
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a, dtype=float)
+    a.flags.writeable = False
+    return a

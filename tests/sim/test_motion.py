@@ -1,0 +1,121 @@
+"""Path execution in physics and kinematic mode, sampling, determinism, seed 001's controller."""
+
+import numpy as np
+import pytest
+
+from sim import motion
+from sim.kinematics import UnreachableTargetError
+from sim.robots import make_rig, rcm4dof, sher
+
+T_RCM = rcm4dof.base_pose([0.0, 0.0, 0.02], [0.0, 0.0, -1.0])    # RCM 20 mm above the grid
+
+
+def serpentine(side, spacing, center):
+    """Corners (N, 3) [m] of a square serpentine grid in the plane z = center[2]."""
+    ys = np.arange(0.0, side + 1e-12, spacing) - side / 2
+    xs = np.array([-side / 2, side / 2])
+    rows = [np.column_stack([xs if i % 2 == 0 else xs[::-1], [y, y], [0.0, 0.0]])
+            for i, y in enumerate(ys)]
+    return np.vstack(rows) + np.asarray(center, dtype=float)
+
+
+def _grid(rig, side=10e-3, spacing=1e-3):
+    """A grid centred below the tool: SHER at its home tip (+ an off-lattice offset), RCM at
+    the base of T_RCM."""
+    if rig.spec.name == "rcm4dof":
+        return serpentine(side, spacing, np.zeros(3))
+    return serpentine(side, spacing, rig.kin.tip(np.zeros(5))[0] + [3.3e-7, -2.1e-7, 1.3e-7])
+
+
+@pytest.fixture(scope="module", params=["sher", "rcm4dof"])
+def rig(request):
+    if request.param == "sher":
+        return make_rig("sher", "needle")
+    return make_rig("rcm4dof", "iioct_probe", T_RCM)
+
+
+@pytest.fixture(scope="module")
+def physics_run(rig):
+    return motion.acquire(rig, _grid(rig), np.random.default_rng(7), mode="physics")
+
+
+def _rms(e):
+    return float(np.sqrt(np.mean(np.sum(e ** 2, axis=1))))
+
+
+def test_physics_tracks_grid_within_5um_rms(physics_run):
+    acq = physics_run
+    assert _rms(acq.truth.positions - acq.commanded) <= 5e-6
+    assert acq.times[-1] == pytest.approx(60.0, abs=0.02)            # 120 mm at 2 mm/s
+
+
+def test_samples_at_iioct_rate_with_shapes(physics_run, rig):
+    acq, n = physics_run, len(rig.spec.joint_names)
+    np.testing.assert_allclose(np.diff(acq.times), 1 / motion.DEFAULT_RATE, atol=1e-9)
+    T = len(acq.times)
+    assert acq.positions.shape == acq.directions.shape == acq.commanded.shape == (T, 3)
+    assert acq.joint_positions.shape == acq.truth.joint_positions.shape == (T, n)
+    np.testing.assert_allclose(np.linalg.norm(acq.directions, axis=1), 1.0, atol=1e-12)
+    assert not acq.positions.flags.writeable
+
+
+def test_measured_differs_from_truth_by_encoder_error_only(physics_run):
+    acq = physics_run
+    err = np.linalg.norm(acq.positions - acq.truth.positions, axis=1)
+    assert 0 < err.max() < 3e-6
+
+
+def test_same_seed_gives_identical_output(rig, physics_run):
+    again = motion.acquire(rig, _grid(rig), np.random.default_rng(7), mode="physics")
+    for field in ("times", "positions", "directions", "joint_positions", "commanded"):
+        assert np.array_equal(getattr(again, field), getattr(physics_run, field)), field
+    for field in ("positions", "directions", "joint_positions"):
+        assert np.array_equal(getattr(again.truth, field), getattr(physics_run.truth, field))
+
+
+def test_kinematic_mode_follows_path_exactly(rig):
+    acq = motion.acquire(rig, _grid(rig), np.random.default_rng(0), mode="kinematic")
+    np.testing.assert_allclose(acq.truth.positions, acq.commanded, rtol=0, atol=1e-9)
+    other = motion.acquire(rig, _grid(rig), np.random.default_rng(1), mode="kinematic")
+    assert np.array_equal(other.truth.positions, acq.truth.positions)
+    assert not np.array_equal(other.joint_positions, acq.joint_positions)   # encoder noise
+
+
+def test_rcm_tool_direction_points_from_rcm():
+    rig = make_rig("rcm4dof", "iioct_probe", T_RCM)
+    acq = motion.acquire(rig, _grid(rig, 4e-3, 2e-3), np.random.default_rng(0), "kinematic")
+    from_rcm = acq.truth.positions - T_RCM[:3, 3]
+    from_rcm /= np.linalg.norm(from_rcm, axis=1, keepdims=True)
+    np.testing.assert_allclose(acq.truth.directions, from_rcm, atol=1e-9)
+
+
+def test_sher_servo_reaches_within_1um():
+    rig = make_rig("sher", "needle")
+    rng = np.random.default_rng(11)
+    start = rig.kin.tip(np.zeros(5))[0]
+    bound = 1e-6 + np.sqrt(3) * (0.5 + 4 * sher.STAGE_ENCODER_NOISE / 1e-6) * 1e-6
+    for offset in ([2e-3, -1e-3, 0.5e-3], [-0.3e-3, 0.7e-3, -1.2e-3]):
+        result = motion.servo_to(rig, start + offset, rng)
+        assert result.error < 1e-6                                   # as the encoders see it
+        assert result.truth_error < bound                            # encoder resolution
+        np.testing.assert_allclose(result.q[3:], 0.0, atol=1e-9)      # stages only (seed 001)
+
+
+def test_timed_path_and_bad_inputs():
+    path = motion.timed_path([[0, 0, 0], [0, 0, 0], [3e-3, 4e-3, 0]], speed=1e-3)
+    np.testing.assert_allclose(path.times, [0.0, 5.0])
+    np.testing.assert_allclose(path.at([2.5])[0], [1.5e-3, 2e-3, 0])
+    with pytest.raises(motion.MotionError, match=r"\(N, 3\)"):
+        motion.timed_path(np.zeros((4, 2)))
+    with pytest.raises(motion.MotionError, match="two distinct"):
+        motion.timed_path(np.zeros((3, 3)))
+    with pytest.raises(motion.MotionError, match="mode"):
+        motion.acquire(make_rig("sher"), np.eye(3) * 1e-3, np.random.default_rng(0), "fast")
+
+
+def test_unreachable_path_names_the_time():
+    rig = make_rig("sher", "iioct_probe")
+    tip = rig.kin.tip(np.zeros(5))[0]
+    waypoints = np.array([tip, tip + [0.04, 0.0, 0.0]])                 # past the x travel
+    with pytest.raises(UnreachableTargetError, match=r"t = \d+\.\d+ s.*µm off"):
+        motion.acquire(rig, waypoints, np.random.default_rng(0), mode="kinematic")
