@@ -3,9 +3,9 @@ wires as chains of capsules, and for closed-sky eyes the cornea and lens surface
 spherical-cap meshes.
 
 All geoms live in one static body ``eye`` whose frame is the eye frame of ``sim.eye``. Nothing
-collides (contype = conaffinity = 0); rays select geoms by group:
-``GROUP_RETINA`` (retina and wires: what OCT and iiOCT see) and ``GROUP_OPTICS`` (refracting
-surfaces). Meshes are built in memory each time; nothing is read from or written to disk.
+collides (contype = conaffinity = 0); rays select geoms by group. Geom groups of every scene:
+0 floor and scenery, 1 ``GROUP_RETINA`` (retina and wires: what OCT and iiOCT see),
+2 ``GROUP_OPTICS`` (refracting surfaces), 3 instruments, 4 robot links, 5 fixtures. Meshes are built in memory each time; nothing is read from or written to disk.
 """
 
 from __future__ import annotations

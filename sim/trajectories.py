@@ -63,12 +63,18 @@ def pattern(name: str, spacing: float, onh_xy) -> Pattern:
     return _join(name, spacing, parts)
 
 
-def subsample(dense: Pattern, spacing: float) -> Pattern:
-    """Keep every k-th row and every k-th sample of a dense pattern, k = spacing / dense."""
+def subsample_mask(dense: Pattern, spacing: float) -> tuple[np.ndarray, int]:
+    """(mask (N,), k): every k-th row and every k-th sample of a dense pattern, k = spacing /
+    dense spacing (the spiral keeps every k-th sample)."""
     k = int(round(spacing / dense.spacing))
     if k < 1 or abs(k * dense.spacing - spacing) > 1e-9:
         raise ValueError(f"subsample: expected a multiple of {dense.spacing} m, got {spacing}")
-    keep = (dense.index % k == 0) & ((dense.row % k == 0) | (dense.row < 0))
+    return (dense.index % k == 0) & ((dense.row % k == 0) | (dense.row < 0)), k
+
+
+def subsample(dense: Pattern, spacing: float) -> Pattern:
+    """The dense pattern thinned to ``spacing``, the kept rows driven serpentine."""
+    keep, k = subsample_mask(dense, spacing)
     order = np.flatnonzero(keep)
     for lid in np.unique(dense.line[keep]):
         sel = np.flatnonzero(dense.line[order] == lid)
@@ -116,19 +122,23 @@ def _join(name: str, spacing: float, parts) -> Pattern:
 
 
 def plan(p: Pattern, T_world_eye: np.ndarray, standoff: float = 3e-3,
-         nominal_radius: float = 10e-3, rcm_world=None) -> tuple[np.ndarray, np.ndarray]:
+         nominal_radius: float = 10e-3, rcm_world=None,
+         beam=None) -> tuple[np.ndarray, np.ndarray]:
     """Tip positions and unit beam directions (N, 3) in the world for a pattern.
 
     The pattern is projected onto a sphere of ``nominal_radius`` about the eye centre (seed 000:
     10 mm), and the tip is placed ``standoff`` before that point along the beam. The beam is
-    radial (open sky) or, under an RCM at ``rcm_world`` (3,), along the line RCM -> point.
+    along the line RCM -> point under an RCM at ``rcm_world`` (3,), a fixed world direction
+    ``beam`` (3,) if given (a probe held upright), else radial.
     """
     ray = np.column_stack([p.xy, np.full(len(p.xy), -nominal_radius)])
     target_eye = nominal_radius * ray / np.linalg.norm(ray, axis=1, keepdims=True)
     target = target_eye @ T_world_eye[:3, :3].T + T_world_eye[:3, 3]
-    if rcm_world is None:
-        beam = target - T_world_eye[:3, 3]
-    else:
+    if rcm_world is not None:
         beam = target - np.asarray(rcm_world, dtype=float)
+    elif beam is not None:
+        beam = np.broadcast_to(np.asarray(beam, dtype=float), target.shape).copy()
+    else:
+        beam = target - T_world_eye[:3, 3]
     beam /= np.linalg.norm(beam, axis=1, keepdims=True)
     return target - standoff * beam, beam

@@ -9,7 +9,7 @@
 
   <default>
     <default class="rcm4dof">
-      <geom type="box" contype="0" conaffinity="0" group="2" rgba="0.78 0.8 0.85 1"/>
+      <geom type="box" contype="0" conaffinity="0" group="4" rgba="0.78 0.8 0.85 1"/>
       <site group="4" size="0.002" rgba="1 0.3 0.1 1"/>
       <default class="rcm_hinge">
         <joint type="hinge" limited="true" armature="0.01" damping="0"/>

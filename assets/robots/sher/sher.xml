@@ -7,7 +7,7 @@
 
   <default>
     <default class="sher">
-      <geom type="box" contype="0" conaffinity="0" group="2" rgba="0.75 0.75 0.78 1"/>
+      <geom type="box" contype="0" conaffinity="0" group="4" rgba="0.75 0.75 0.78 1"/>
       <site group="4" size="0.002" rgba="1 0.3 0.1 1"/>
       <default class="stage">
         <joint type="slide" limited="true" armature="1.0" damping="0"/>

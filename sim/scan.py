@@ -1,0 +1,68 @@
+"""iiOCT acquisitions in a scene: a trajectory pattern planned onto the eye, driven by the robot
+(``sim.motion``), the fibre sampled along it (``sim.iioct``).
+
+The M-scan is cast from the TRUE tip poses of the simulated robot; the poses handed on with it
+are the MEASURED ones (encoders through FK), as a real rig records them. Truth stays in the
+``truth`` fields of the parts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .iioct import IioctSpec, MScan, acquire as acquire_mscan
+from .motion import Acquisition, acquire as drive
+from .scene import Scene
+from .trajectories import Pattern, plan
+
+
+@dataclass(frozen=True)
+class IioctScan:
+    """motion: the driven path (measured and true tip poses, T records); mscan: the recorded
+    (T, px) M-scan; tips: (P, 3) planned tip positions of the pattern's samples [m]."""
+
+    motion: Acquisition
+    mscan: MScan
+    tips: np.ndarray
+
+    def select(self, keep: np.ndarray) -> "IioctScan":
+        """For each pattern sample in the boolean mask ``keep`` (P,), the record commanded
+        nearest to it: how seed 000 derives a coarser spacing from a dense acquisition."""
+        _, idx = cKDTree(self.motion.commanded).query(self.tips[keep], k=1)
+        return _subset(self, np.unique(idx))
+
+
+def scan(scene: Scene, pattern: Pattern, rng: np.random.Generator, mode: str = "kinematic",
+         rate: float = 50.0, speed: float | None = None, standoff: float = 3e-3,
+         spec: IioctSpec = IioctSpec()) -> IioctScan:
+    """Drive ``pattern`` over the eye of ``scene`` and record the iiOCT fibre at ``rate`` [Hz].
+
+    speed [m/s] defaults to one record per pattern sample: the median sample step x rate.
+    """
+    if speed is None:
+        speed = float(np.median(np.linalg.norm(np.diff(pattern.xy, axis=0), axis=1))) * rate
+    home_dir = scene.rig.true_tip(scene.data, np.array([scene.rig.spec.home]))[1][0]
+    tips, _ = plan(pattern, scene.T_world_eye, standoff, rcm_world=scene.rcm_world,
+                   beam=home_dir)
+    motion = drive(scene.rig, tips, rng, mode=mode, speed=speed, rate=rate)
+    mscan = acquire_mscan(scene.model, scene.data, motion.truth.positions,
+                          motion.truth.directions, rng, spec)
+    return IioctScan(motion, mscan, tips)
+
+
+def _subset(s: IioctScan, sel: np.ndarray) -> IioctScan:
+    """The records ``sel`` (indices) of a scan."""
+    m, a = s.mscan, s.motion
+
+    truth = replace(m.truth, distance=m.truth.distance[sel], points=m.truth.points[sel],
+                    cos_incidence=m.truth.cos_incidence[sel], geom=m.truth.geom[sel])
+    motion_truth = replace(a.truth, positions=a.truth.positions[sel],
+                           directions=a.truth.directions[sel],
+                           joint_positions=a.truth.joint_positions[sel])
+    motion = replace(a, times=a.times[sel], positions=a.positions[sel],
+                     directions=a.directions[sel], joint_positions=a.joint_positions[sel],
+                     commanded=a.commanded[sel], truth=motion_truth)
+    return IioctScan(motion, replace(m, mscan=m.mscan[sel], truth=truth), s.tips)

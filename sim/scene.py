@@ -1,0 +1,116 @@
+"""Scenes: an eye, a robot with its instrument and the scenery, composed with dm_control mjcf.
+
+``build_scene`` places the eye (static, frame ``eye``) at ``T_world_eye`` and mounts the robot:
+SHER above an open-sky eye, its iiOCT probe pointing down; the RCM robot with its RCM at the
+sclerotomy of a closed-sky eye (pars plana, ``SCLEROTOMY_ANGLE`` from the visual axis), its
+nominal tool axis aimed at the fovea. One ``Scene`` owns the compiled model and data; the eye's
+exact geometry in the world (``truth``) is for evaluation only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from dm_control import mjcf
+
+from .eye import EyeSpec
+from .eye_model import EyeTruth, eye_mjcf, eye_truth
+from .robots import robot_spec
+from .robots.base import Rig, compose
+from .robots.rcm4dof import base_pose
+
+TIMESTEP = 1e-3                      # [s] the robots' servos are tuned for it
+EYE_CENTER = np.array([0.0, 0.0, 0.06])        # [m] world position of the eye centre
+SCLEROTOMY_ANGLE = np.deg2rad(50.0)  # from the visual axis (pars plana, 3.5–4 mm behind limbus)
+SCLERA_OFFSET = 1.0e-3               # [m] sclera surface outside the retina sphere
+SHER_STANDOFF = 3e-3                 # [m] home tip height above the fovea (open sky)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A compiled scene: model, data, the robot rig, where the eye is and its truth (world)."""
+
+    eye: EyeSpec
+    closed_sky: bool
+    model: mujoco.MjModel = field(repr=False)
+    data: mujoco.MjData = field(repr=False)
+    rig: Rig = field(repr=False)
+    T_world_eye: np.ndarray
+    rcm_world: np.ndarray | None
+    truth: EyeTruth
+
+    def eye_geom(self, name: str) -> int:
+        """Id of an eye geom by its unprefixed name (``retina``, ``cornea_front``, ...)."""
+        return self.model.geom(f"{self.eye.name}/{name}").id
+
+
+def sclerotomy(spec: EyeSpec, angle: float = SCLEROTOMY_ANGLE) -> np.ndarray:
+    """Sclerotomy (3,) [m] in the eye frame: on the sclera, ``angle`` from the visual axis, -y."""
+    r = spec.radius + SCLERA_OFFSET
+    return r * np.array([0.0, -np.sin(angle), np.cos(angle)])
+
+
+def build_scene(spec: EyeSpec, robot: str, instrument: str | None = None,
+                closed_sky: bool | None = None, T_world_eye: np.ndarray | None = None) -> Scene:
+    """Compose and compile eye + robot + instrument; closed_sky defaults to robot == rcm4dof."""
+    closed_sky = (robot == "rcm4dof") if closed_sky is None else closed_sky
+    T_world_eye = _default_eye_pose() if T_world_eye is None else np.asarray(T_world_eye, float)
+    rspec = robot_spec(robot)
+    root = _root()
+    eye_frame = root.worldbody.attach(eye_mjcf(spec, closed_sky))
+    eye_frame.pos, eye_frame.quat = T_world_eye[:3, 3], _quat(T_world_eye[:3, :3])
+    rcm = _apply(T_world_eye, sclerotomy(spec)) if robot == "rcm4dof" else None
+    T_world_base = _base_pose(rspec, instrument, spec, T_world_eye, rcm)
+    comp = compose(rspec, instrument, T_world_base)
+    root.worldbody.attach(comp.mjcf_model)
+    model = mujoco.MjModel.from_xml_string(root.to_xml_string(), root.get_assets())
+    rig = Rig(rspec, comp.instrument, T_world_base, model=model, prefix=f"{rspec.name}/")
+    truth = _world_truth(eye_truth(spec), T_world_eye)
+    data = mujoco.MjData(model)
+    data.qpos[rig.qpos_adr] = rspec.home
+    mujoco.mj_forward(model, data)
+    return Scene(spec, closed_sky, model, data, rig, T_world_eye, rcm, truth)
+
+
+def _root() -> mjcf.RootElement:
+    root = mjcf.RootElement(model="eyesim")
+    root.option.timestep, root.option.integrator = TIMESTEP, "implicitfast"
+    root.worldbody.add("light", pos=[0, 0, 1.0], dir=[0, 0, -1])
+    root.worldbody.add("geom", name="floor", type="plane", size=[0.3, 0.3, 0.01], group=0,
+                       rgba=[0.2, 0.22, 0.25, 1], contype=0, conaffinity=0)
+    return root
+
+
+def _default_eye_pose() -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = EYE_CENTER
+    return T
+
+
+def _base_pose(rspec, instrument, spec: EyeSpec, T_world_eye, rcm) -> np.ndarray:
+    """Robot base pose: RCM at the sclerotomy aimed at the fovea, or SHER's home tip above
+    the fovea at SHER_STANDOFF."""
+    fovea = _apply(T_world_eye, np.array([0.0, 0.0, -spec.radius]))
+    if rcm is not None:
+        return base_pose(rcm, fovea - rcm)
+    home_tip = Rig(rspec, instrument).kin.tip(np.asarray(rspec.home))[0]
+    T = np.eye(4)
+    T[:3, 3] = fovea + T_world_eye[:3, 2] * SHER_STANDOFF - home_tip
+    return T
+
+
+def _world_truth(t: EyeTruth, T: np.ndarray) -> EyeTruth:
+    return EyeTruth(_apply(T, t.fovea), _apply(T, t.onh), _apply(T, t.fiducials),
+                    _apply(T, t.sphere_center), t.radius)
+
+
+def _apply(T: np.ndarray, p: np.ndarray) -> np.ndarray:
+    return np.asarray(p) @ T[:3, :3].T + T[:3, 3]
+
+
+def _quat(R: np.ndarray) -> np.ndarray:
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).flatten())
+    return q
