@@ -20,7 +20,7 @@ from .eye import EyeSpec
 
 GROUP_RETINA = 1
 GROUP_OPTICS = 2
-RETINA_HALF_EXTENT = 6.0e-3      # [m] gnomonic half-width of the retina patch (10 x 10 mm field)
+RETINA_HALF_EXTENT = 6.0e-3      # [m] lateral half-width of the retina patch (10 x 10 mm field)
 # MuJoCo reads at most 200 000 faces from one STL: 6 mm at 40 µm gives 180 000.
 RETINA_SPACING = 40e-6           # [m] mesh grid step: resolves the pit, the ONH and vessels
 _GRID_SHIFT = np.array([0.3819660112501051, 0.6180339887498949])   # golden-ratio fractions
@@ -57,13 +57,17 @@ def grid_mesh(points: np.ndarray, n: int) -> trimesh.Trimesh:
 
 def retina_mesh(spec: EyeSpec, half_extent: float = RETINA_HALF_EXTENT,
                 spacing: float = RETINA_SPACING) -> trimesh.Trimesh:
-    """Retina surface (pit, ONH, vessels; no wires) over a square gnomonic patch, eye frame."""
+    """Retina surface (pit, ONH, vessels; no wires), eye frame, over a square of lateral
+    (x, y) positions seen along the visual axis."""
     n = int(round(2 * half_extent / spacing)) + 1
     g = np.linspace(-half_extent, half_extent, n)
-    xy = np.stack(np.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2)
+    lateral = np.stack(np.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2)
     # MuJoCo's ray-triangle test can let a ray through exactly at a vertex or an edge; scan
     # grids are centred on the fovea too, so the mesh grid is shifted off them.
-    return grid_mesh(spec.surface(xy + _GRID_SHIFT * spacing, wires=False), n)
+    lateral = lateral + _GRID_SHIFT * spacing
+    rho2 = np.sum(lateral ** 2, axis=1, keepdims=True)
+    gnomonic = spec.radius * lateral / np.sqrt(spec.radius ** 2 - rho2)
+    return grid_mesh(spec.surface(gnomonic, wires=False), n)
 
 
 def cap_mesh(apex_z: float, radius: float, semi_aperture: float, rings: int = 48,

@@ -109,13 +109,28 @@ def render_mscan(distance: np.ndarray, cos_incidence: np.ndarray, rng: np.random
     measured = measured + rng.normal(scale=spec.distance_noise, size=len(distance))
     amplitude = np.exp(-(measured / spec.rolloff_distance) ** 2) * cos_incidence ** spec.incidence_exponent
     amplitude = np.where(np.isfinite(measured), amplitude, 0.0)
-    # pixel k covers [k - 1/2, k + 1/2) pixels of distance: its far edge meets the surface first
-    edges = (np.arange(spec.n_pixels) + 0.5) * spec.pixel_size
-    depth = edges[None, :] - np.nan_to_num(measured)[:, None]
-    signal = amplitude[:, None] * _layer_profile(depth)
-    signal += rng.normal(scale=spec.noise_floor, size=signal.shape)
     gain = spec.threshold / spec.detection_amplitude           # strong surfaces saturate
-    return np.clip(np.rint(signal * gain), 0, 255).astype(np.uint8)
+    noise = rng.standard_normal((len(distance), spec.n_pixels), dtype=np.float32)
+    signal = noise * np.float32(spec.noise_floor * gain)
+    _add_layers(signal, np.nan_to_num(measured, nan=-1.0), amplitude * gain, spec.pixel_size)
+    return np.clip(np.rint(signal), 0, 255).astype(np.uint8)
+
+
+def _add_layers(signal: np.ndarray, measured: np.ndarray, peak: np.ndarray, pixel: float) -> None:
+    """Add the layer profile below each surface into ``signal`` (T, n), in place.
+
+    Pixel k covers [k - 1/2, k + 1/2) pixels of distance, so its far edge meets the surface
+    first; only the pixels the layers reach (RETINA_LAYERS' depth) are touched.
+    """
+    n = signal.shape[1]
+    reach = int(np.ceil(RETINA_LAYERS[-1][1] / pixel)) + 1
+    first = np.ceil(measured / pixel - 0.5).astype(int)                   # (T,)
+    cols = first[:, None] + np.arange(reach)[None, :]                      # (T, reach)
+    depth = (cols + 0.5) * pixel - measured[:, None]
+    value = peak[:, None] * _layer_profile(depth)
+    inside = (cols >= 0) & (cols < n) & (measured[:, None] >= 0)
+    rows = np.broadcast_to(np.arange(len(measured))[:, None], cols.shape)
+    signal[rows[inside], cols[inside]] += value[inside].astype(signal.dtype)
 
 
 def _layer_profile(depth: np.ndarray) -> np.ndarray:

@@ -40,13 +40,13 @@ def scan(scene: Scene, pattern: Pattern, rng: np.random.Generator, mode: str = "
          spec: IioctSpec = IioctSpec()) -> IioctScan:
     """Drive ``pattern`` over the eye of ``scene`` and record the iiOCT fibre at ``rate`` [Hz].
 
-    speed [m/s] defaults to one record per pattern sample: the median sample step x rate.
+    speed [m/s] defaults to one record per pattern sample: the median tip step x rate.
     """
-    if speed is None:
-        speed = float(np.median(np.linalg.norm(np.diff(pattern.xy, axis=0), axis=1))) * rate
     home_dir = scene.rig.true_tip(scene.data, np.array([scene.rig.spec.home]))[1][0]
     tips, _ = plan(pattern, scene.T_world_eye, standoff, rcm_world=scene.rcm_world,
                    beam=home_dir)
+    if speed is None:
+        speed = float(np.median(np.linalg.norm(np.diff(tips, axis=0), axis=1))) * rate
     motion = drive(scene.rig, tips, rng, mode=mode, speed=speed, rate=rate)
     mscan = acquire_mscan(scene.model, scene.data, motion.truth.positions,
                           motion.truth.directions, rng, spec)

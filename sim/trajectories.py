@@ -126,13 +126,14 @@ def plan(p: Pattern, T_world_eye: np.ndarray, standoff: float = 3e-3,
          beam=None) -> tuple[np.ndarray, np.ndarray]:
     """Tip positions and unit beam directions (N, 3) in the world for a pattern.
 
-    The pattern is projected onto a sphere of ``nominal_radius`` about the eye centre (seed 000:
-    10 mm), and the tip is placed ``standoff`` before that point along the beam. The beam is
+    The pattern is projected along the visual axis onto a sphere of ``nominal_radius`` about the
+    eye centre (seed 000: 10 mm), and the tip is placed ``standoff`` before that point along the
+    beam. The beam is
     along the line RCM -> point under an RCM at ``rcm_world`` (3,), a fixed world direction
     ``beam`` (3,) if given (a probe held upright), else radial.
     """
-    ray = np.column_stack([p.xy, np.full(len(p.xy), -nominal_radius)])
-    target_eye = nominal_radius * ray / np.linalg.norm(ray, axis=1, keepdims=True)
+    depth = np.sqrt(nominal_radius ** 2 - np.sum(p.xy ** 2, axis=1))
+    target_eye = np.column_stack([p.xy, -depth])
     target = target_eye @ T_world_eye[:3, :3].T + T_world_eye[:3, 3]
     if rcm_world is not None:
         beam = target - np.asarray(rcm_world, dtype=float)
