@@ -1,0 +1,144 @@
+"""OCT C-scan benchmark: one full 512 x 128 x 1024 C-scan of the closed-sky porcine eye (Snell
+at cornea and lens, retina and wires, volume fill), and ray throughput on the 180 000-face
+retina mesh by MuJoCo (mj_multiRay, mj_ray in a Python loop) beside open3d's RaycastingScene
+(Embree) and eyesim's EmbreeCaster (Embree + float64 refinement), measured in one run.
+
+    .venv/bin/python bench/bench_oct.py [--repeats 3]
+
+Anchor: one C-scan <= 1 s on this machine (2 cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import sim  # noqa: F401  (headless rendering backend, before dm_control)
+import mujoco
+import numpy as np
+import open3d as o3d
+from dm_control import mjcf
+
+import octreg
+from sim.eye import model_eye, porcine
+from sim.eye_model import GROUP_RETINA, eye_mjcf
+from sim.oct import (SCANNER_PIVOT_DISTANCE, SURFACE_THRESHOLD, EmbreeCaster, find_geom,
+                     paraxial_pivot, render_cscan, scanner_for_eye)
+from sim.oct_cast import group_mask
+
+TARGET_S = 1.0
+
+
+def time_cscan(repeats: int) -> None:
+    spec = porcine()
+    physics = mjcf.Physics.from_mjcf_model(eye_mjcf(spec, closed_sky=True))
+    scanner = scanner_for_eye(spec, closed_sky=True)
+    rng = np.random.default_rng(0)
+    times = []
+    for _ in range(repeats + 1):
+        t0 = time.perf_counter()
+        cscan = render_cscan(physics, scanner, rng, anterior=spec.anterior)
+        times.append(time.perf_counter() - t0)
+    print(f"C-scan porcine closed sky {cscan.volume.shape} uint8, refraction included:")
+    print(f"  first call {times[0]:.3f} s, then median {np.median(times[1:]):.3f} s "
+          f"(min {min(times[1:]):.3f})   target <= {TARGET_S:.1f} s")
+    _radii(cscan, physics, spec)
+
+
+def _radii(cscan, physics, spec) -> None:
+    pts = octreg.to_zup(octreg.cscan_surface(cscan.volume, cscan.voxel_size,
+                                             SURFACE_THRESHOLD))
+    depth, mag = paraxial_pivot(spec.anterior, SCANNER_PIVOT_DISTANCE)
+    print(f"  pivot {SCANNER_PIVOT_DISTANCE * 1e3:.1f} mm in front of the fovea; air-side "
+          f"pivot {depth * 1e3:.2f} mm behind the cornea apex, angular magnification {mag:.3f}")
+    print(f"  apparent radius porcine (closed sky) {octreg.fit_sphere(pts).radius * 1e3:.2f} mm"
+          f"   seed 000: 28.8 mm")
+    eye = model_eye()
+    open_physics = mjcf.Physics.from_mjcf_model(eye_mjcf(eye, closed_sky=False))
+    open_scan = render_cscan(open_physics, scanner_for_eye(eye, False),
+                             np.random.default_rng(0))
+    pts = octreg.to_zup(octreg.cscan_surface(open_scan.volume, open_scan.voxel_size,
+                                             SURFACE_THRESHOLD))
+    print(f"  apparent radius model eye (open sky)  {octreg.fit_sphere(pts).radius * 1e3:.2f} mm"
+          f"   seed 000: 20.6 mm")
+
+
+def _fan(n: int, rng) -> np.ndarray:
+    """(n, 3) unit directions within 16 deg of -z."""
+    d = np.column_stack([np.tan(rng.uniform(-0.28, 0.28, (n, 2))), -np.ones(n)])
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def ray_rates() -> None:
+    spec = porcine()
+    physics = mjcf.Physics.from_mjcf_model(eye_mjcf(spec, closed_sky=False))
+    m, d = physics.model.ptr, physics.data.ptr
+    origin = np.array([0.0, 0.0, SCANNER_PIVOT_DISTANCE - spec.radius])
+    dirs = _fan(65536, np.random.default_rng(0))
+    print(f"rays on the retina mesh ({m.mesh_facenum[m.geom_dataid[find_geom(m, 'retina')]]} "
+          "faces) and wires, one shared origin:")
+    rates = {"mj_multiRay": _multiray(m, d, origin, dirs),
+             "mj_ray, Python loop": _mj_ray_loop(m, d, origin, dirs[:20000]),
+             "open3d RaycastingScene (Embree, float32)": _open3d(m, d, origin, dirs),
+             "EmbreeCaster (Embree + float64 refine + capsules)": _caster(m, d, origin, dirs)}
+    for name, rate in rates.items():
+        print(f"  {name:52s} {rate / 1e6:6.2f} M rays/s")
+
+
+def _best(fn, repeats: int = 3) -> float:
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _multiray(m, d, origin, dirs) -> float:
+    n = len(dirs)
+    dist, geom = np.empty(n), np.empty(n, dtype=np.int32)
+    flat = np.ascontiguousarray(dirs).ravel()
+    return n / _best(lambda: mujoco.mj_multiRay(m, d, origin, flat, group_mask(GROUP_RETINA), 1,
+                                                -1, geom, dist, None, n, 10.0))
+
+
+def _mj_ray_loop(m, d, origin, dirs) -> float:
+    gid, mask = np.zeros(1, dtype=np.int32), group_mask(GROUP_RETINA)
+
+    def loop():
+        for v in dirs:
+            mujoco.mj_ray(m, d, origin, v, mask, 1, -1, gid, None)
+    return len(dirs) / _best(loop, repeats=1)
+
+
+def _open3d(m, d, origin, dirs) -> float:
+    g = find_geom(m, "retina")
+    mid = m.geom_dataid[g]
+    v = m.mesh_vert[m.mesh_vertadr[mid]:m.mesh_vertadr[mid] + m.mesh_vertnum[mid]]
+    f = m.mesh_face[m.mesh_faceadr[mid]:m.mesh_faceadr[mid] + m.mesh_facenum[mid]]
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor((v @ d.geom_xmat[g].reshape(3, 3).T.astype(np.float32)
+                                         + d.geom_xpos[g]).astype(np.float32)),
+                        o3d.core.Tensor(f.astype(np.uint32)))
+    rays = o3d.core.Tensor(np.hstack([np.tile(origin, (len(dirs), 1)), dirs]).astype(np.float32))
+    scene.cast_rays(rays)                                           # builds the BVH
+    return len(dirs) / _best(lambda: scene.cast_rays(rays))
+
+
+def _caster(m, d, origin, dirs) -> float:
+    caster = EmbreeCaster(m, d)
+    origins = np.tile(origin, (len(dirs), 1))
+    caster.cast_group(GROUP_RETINA, origins, dirs)                 # builds the scene
+    return len(dirs) / _best(lambda: caster.cast_group(GROUP_RETINA, origins, dirs))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    time_cscan(args.repeats)
+    ray_rates()
+
+
+if __name__ == "__main__":
+    main()
