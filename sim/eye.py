@@ -4,7 +4,9 @@ fiducial wires, in the eye frame.
 Eye frame: origin at the eye-sphere centre, +z toward the pupil (the visual axis), the fovea at
 (0, 0, -R): the retina is a bowl opening toward +z. Features are a height field h(x, y) over
 gnomonic coordinates (x, y) on the plane tangent at the fovea (about arc length near the
-fovea); h > 0 rises toward the vitreous. The surface point is p = (R - h) * unit(x, y, -R).
+fovea); h > 0 rises toward the vitreous. The surface point is p = (R - h) * unit(x, y, -R),
+R the sphere radius or, for an ellipsoidal eye (``semi_axes``), the ellipsoid's distance along
+that direction. ``radius`` stays the fovea's distance from the centre (semi_axes[2]).
 
 The numbers of the presets and where they come from are in ``assets/eyes/README.md``.
 """
@@ -88,6 +90,15 @@ class EyeSpec:
     fiducials_xy: tuple[tuple[float, float], ...] = ()
     fovea_is_wire: bool = False
     anterior: AnteriorSegment = AnteriorSegment()
+    semi_axes: tuple[float, float, float] | None = None   # [m] ellipsoidal eye; None: sphere
+
+    def base_radius(self, directions: np.ndarray) -> np.ndarray:
+        """Distance (N,) [m] from the centre to the featureless retina along unit directions
+        (N, 3): ``radius`` for a sphere, the ellipsoid's for ``semi_axes``."""
+        if self.semi_axes is None:
+            return np.full(len(directions), self.radius)
+        return 1.0 / np.sqrt(np.sum((np.asarray(directions) / np.asarray(self.semi_axes)) ** 2,
+                                    axis=1))
 
     def height(self, xy: np.ndarray, wires: bool = True) -> np.ndarray:
         """Feature height h (N,) [m] at tangent coordinates xy (N, 2) [m]; wires=False leaves
@@ -99,7 +110,8 @@ class EyeSpec:
 
     def surface(self, xy: np.ndarray, wires: bool = True) -> np.ndarray:
         """Retina points (N, 3) [m] in the eye frame at tangent coordinates xy (N, 2)."""
-        return (self.radius - self.height(xy, wires))[:, None] * self.directions(xy)
+        u = self.directions(xy)
+        return (self.base_radius(u) - self.height(xy, wires))[:, None] * u
 
     def directions(self, xy: np.ndarray) -> np.ndarray:
         """Unit vectors (N, 3) from the eye centre toward tangent coordinates xy (N, 2)."""

@@ -18,10 +18,11 @@ from __future__ import annotations
 import numpy as np
 
 from .eye import EyeSpec
+from .oct_spec import SCANNER_PIVOT_DISTANCE
 
-# Pivot to fovea, one value for both eyes of seed 000: R (R + h) / h = 20.6 mm for R = 9.356 mm
-# and 28.8 mm for R = 10.706 mm give 17.1 and 17.0 mm.
-PIVOT_DISTANCE = 17.1e-3
+# Pivot to fovea, the renderer's one value for both eyes (see sim.oct_spec: the small-angle
+# R (R + h) / h alone would put it at 17.1 mm; over the 10 mm field 17.8 mm fits 20.6 mm).
+PIVOT_DISTANCE = SCANNER_PIVOT_DISTANCE
 
 
 def pivot_position(radius: float, pivot_distance: float = PIVOT_DISTANCE) -> np.ndarray:
@@ -45,17 +46,18 @@ def eye_from_display_grid(spec: EyeSpec, XY: np.ndarray,
     """Trace the A-scans of display positions XY (N, 2) [m] onto the retina of ``spec``.
 
     Returns (points_eye (N, 3), display (N, 3)). Each ray is intersected with the sphere of
-    radius R - h, h the feature height where it lands, iterated to a fixed point.
+    radius R(direction) - h, h the feature height where it lands, iterated to a fixed point.
     """
     XY = np.asarray(XY, dtype=float)
     pivot = pivot_position(spec.radius, pivot_distance)
     d = np.column_stack([np.tan(XY / pivot_distance), -np.ones(len(XY))])
     d /= np.linalg.norm(d, axis=1, keepdims=True)
-    h = np.zeros(len(XY))
+    r = np.full(len(XY), spec.radius)
     for _ in range(iterations):
-        p = pivot + _far_hit(pivot, d, spec.radius - h)[:, None] * d
-        h = spec.height(-spec.radius * p[:, :2] / p[:, 2:3])       # gnomonic (x, y)
-    p = pivot + _far_hit(pivot, d, spec.radius - h)[:, None] * d
+        p = pivot + _far_hit(pivot, d, r)[:, None] * d
+        xy = -spec.radius * p[:, :2] / p[:, 2:3]                   # gnomonic (x, y)
+        r = spec.base_radius(spec.directions(xy)) - spec.height(xy)
+    p = pivot + _far_hit(pivot, d, r)[:, None] * d
     return p, display_from_eye(p, spec.radius, pivot_distance)
 
 

@@ -68,3 +68,13 @@ def test_pairs_are_reproducible_and_keep_truth_apart():
     assert 0 < err.max() < 6 * s.annotation_noise                # annotated, not exact
     c = make_pair(model_eye(), np.random.default_rng(6), s)
     assert not np.array_equal(a.target.points, c.target.points)
+
+
+def test_ellipsoidal_eye():
+    axes = (10.0e-3, 9.8e-3, 9.356e-3)
+    eye = EyeSpec(name="ellipsoid", radius=axes[2], semi_axes=axes, **BARE)
+    p = eye.surface(grid_xy(5e-3, 21))
+    np.testing.assert_allclose(np.sum((p / np.array(axes)) ** 2, axis=1), 1.0, rtol=1e-12)
+    np.testing.assert_allclose(eye.surface(np.zeros((1, 2)))[0], [0, 0, -axes[2]])
+    pts, _ = eye_from_display_grid(eye, grid_xy(4e-3, 11))
+    np.testing.assert_allclose(np.sum((pts / np.array(axes)) ** 2, axis=1), 1.0, rtol=1e-9)
