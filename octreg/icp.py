@@ -34,6 +34,7 @@ from .errors import OctregError, RegistrationFailedError
 from .validation import as_points, as_transform, transform_points
 
 _MIN_CORRESPONDENCES = 6
+_CORRESPONDENCE_BUDGET = 5000
 
 
 @dataclass(frozen=True)
@@ -47,7 +48,8 @@ class RegistrationResult:
     six entries are lengths; singular_values: sqrt of its eigenvalues / n_correspondences,
     ascending (the residual change per metre of motion along each principal direction);
     condition_number: their max / min; weakest_direction: (6,) unit eigenvector of the smallest
-    one — on a bare spherical cap, a rotation about the sphere centre.
+    one — on a bare spherical cap, a rotation about the sphere centre; status: "ok", or why
+    ICP stopped early (only with on_failure="keep": T is then the last pose reached).
     """
 
     T: np.ndarray
@@ -59,6 +61,7 @@ class RegistrationResult:
     singular_values: np.ndarray
     condition_number: float
     weakest_direction: np.ndarray
+    status: str = "ok"
 
 
 @dataclass(frozen=True)
@@ -83,27 +86,50 @@ def icp_point_to_plane(src, tgt, T_init=None, max_distance: float = 20e-6,
                        relative_fitness: float = 1e-6, coarse_distance: float | None = 640e-6,
                        max_source_points: int | None = 10000,
                        normal_neighbours: int = 30,
-                       min_motion: float = 0.1e-6) -> RegistrationResult:
+                       min_motion: float = 0.1e-6,
+                       on_failure: str = "raise") -> RegistrationResult:
     """Register (N, 3) ``src`` onto (M, 3) ``tgt`` [m] by point-to-plane ICP (eq. 6).
 
     coarse_distance=None runs the paper's single stage; max_source_points=None uses the whole
-    source; a stage also ends when an update moves no source point by more than ``min_motion``
-    [m] (0 for open3d's criteria alone).
+    source (on a sparse target more are kept, enough for ~5 000 expected correspondences at
+    max_distance); a stage also ends when an update moves no source point by more than
+    ``min_motion`` [m] (0 for open3d's criteria alone). on_failure: "raise" a
+    RegistrationFailedError when a stage finds too few correspondences, or "keep" the pose
+    reached and say so in ``status``.
     """
     src = as_points(src, "icp source", min_points=_MIN_CORRESPONDENCES)
     tgt = as_points(tgt, "icp target", min_points=max(_MIN_CORRESPONDENCES, 3))
     T = np.eye(4) if T_init is None else as_transform(T_init, "T_init")
     _check_parameters(max_distance, max_iterations, coarse_distance)
+    if on_failure not in ("raise", "keep"):
+        raise OctregError(f"on_failure: expected 'raise' or 'keep', got {on_failure!r}")
     target = _prepare_target(tgt, normal_neighbours)
-    total, subsets = 0, {}
+    budget = _source_budget(tgt, max_distance, max_source_points)
+    total, subsets, status = 0, {}, "ok"
     for distance, n_points, iters in _schedule(max_distance, coarse_distance, max_iterations,
-                                               max_source_points):
+                                               budget):
         if n_points not in subsets:
             subsets[n_points] = _subsample(src, n_points)
         stop = _Stop(iters, relative_fitness, relative_rmse, min_motion)
-        T, n = _icp_stage(subsets[n_points], target, T, distance, stop)
+        try:
+            T, n = _icp_stage(subsets[n_points], target, T, distance, stop)
+        except RegistrationFailedError as exc:
+            if on_failure == "raise":
+                raise
+            status = str(exc)
+            break
         total += n
-    return _evaluate(src, target, T, max_distance, total)
+    return _evaluate(src, target, T, max_distance, total, status)
+
+
+def _source_budget(tgt: np.ndarray, distance: float, max_source_points: int | None):
+    """Source points to keep: max_source_points, raised on a sparse target so that about
+    _CORRESPONDENCE_BUDGET source points expect a target point within ``distance``."""
+    if max_source_points is None:
+        return None
+    extent = np.sort(np.ptp(tgt, axis=0))[::-1]
+    hit_probability = len(tgt) * np.pi * distance ** 2 / max(extent[0] * extent[1], 1e-12)
+    return max(int(max_source_points), int(np.ceil(_CORRESPONDENCE_BUDGET / hit_probability)))
 
 
 def estimate_normals(points: np.ndarray, neighbours: int = 30) -> np.ndarray:
@@ -212,14 +238,18 @@ def _solve_update(a: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.ndarray:
     return update
 
 
-def _evaluate(src, target, T, distance, iterations) -> RegistrationResult:
+def _evaluate(src, target, T, distance, iterations, status) -> RegistrationResult:
     """Fitness, RMSE and the conditioning of eq. 6 on the whole source at T."""
     moved = transform_points(T, src)
     ok, idx, d = _correspondences(moved, target, distance)
     fitness, rmse = _fit_stats(ok, d)
     if len(idx) < _MIN_CORRESPONDENCES:
-        raise RegistrationFailedError(
-            f"icp: only {len(idx)} correspondences within {distance * 1e6:.0f} µm at the end")
+        message = (f"icp: only {len(idx)} correspondences within {distance * 1e6:.0f} µm at "
+                   "the end")
+        if status == "ok":
+            raise RegistrationFailedError(message)
+        return RegistrationResult(T, fitness, rmse, iterations, len(idx), np.zeros((6, 6)),
+                                  np.zeros(6), float("inf"), np.full(6, np.nan), status)
     a = moved[ok]
     centroid = a.mean(axis=0)
     L = float(np.sqrt(np.mean(np.sum((a - centroid) ** 2, axis=1))))
@@ -231,4 +261,5 @@ def _evaluate(src, target, T, distance, iterations) -> RegistrationResult:
     cond = float(sv[-1] / sv[0]) if sv[0] > 0 else float("inf")
     return RegistrationResult(T=T, fitness=fitness, rmse=rmse, iterations=iterations,
                               n_correspondences=len(idx), information=H, singular_values=sv,
-                              condition_number=cond, weakest_direction=evecs[:, 0])
+                              condition_number=cond, weakest_direction=evecs[:, 0],
+                              status=status)

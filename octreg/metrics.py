@@ -13,7 +13,7 @@ from scipy.spatial import cKDTree
 from .errors import InvalidCloudError, TooFewPointsError
 from .validation import as_points, transform_points
 
-_COVERAGE_SECTORS = 72
+COVERAGE_CELL = 0.5e-3           # [m] footprint cell of the Chamfer crop's coverage test
 
 
 def mfme(fiducials_a, fiducials_b) -> float:
@@ -45,30 +45,34 @@ def nearest_distances(a, b) -> np.ndarray:
     return cKDTree(b).query(a, k=1, workers=-1)[0]
 
 
-def chamfer_distance(a, b, crop_radius=None, axis_xy=None) -> float:
+def chamfer_distance(a, b, crop_radius=None, axis_xy=None, cell: float = COVERAGE_CELL) -> float:
     """Symmetric Chamfer distance (eq. 8) [m] of (N, 3) a and (M, 3) b.
 
     crop_radius: None (no crop), a radius [m], or "auto" (the largest radius about the axis
-    that both clouds cover). axis_xy: (2,) x, y of the z-parallel cylinder axis [m]; default the
-    centre of the overlap of both clouds' x–y bounding boxes.
+    that both clouds cover without an empty ``cell``). axis_xy: (2,) x, y of the z-parallel
+    cylinder axis [m]; default the centre of the overlap of both clouds' x–y bounding boxes.
     """
     a = as_points(a, "chamfer a")
     b = as_points(b, "chamfer b")
     if crop_radius is not None:
-        a, b = crop_to_cylinder(a, b, crop_radius, axis_xy)
+        a, b = crop_to_cylinder(a, b, crop_radius, axis_xy, cell)
     d_ab = cKDTree(b).query(a, k=1, workers=-1)[0]
     d_ba = cKDTree(a).query(b, k=1, workers=-1)[0]
     return float(0.5 * d_ab.mean() + 0.5 * d_ba.mean())       # eq. 8
 
 
-def crop_to_cylinder(a, b, crop_radius="auto", axis_xy=None):
+def crop_to_cylinder(a, b, crop_radius="auto", axis_xy=None, cell: float = COVERAGE_CELL):
     """Both clouds cropped to the z-parallel cylinder; returns (a_cropped, b_cropped)."""
     a = as_points(a, "crop a")
     b = as_points(b, "crop b")
     axis = overlap_axis(a, b) if axis_xy is None else np.asarray(axis_xy, dtype=float)
     if axis.shape != (2,) or not np.isfinite(axis).all():
         raise InvalidCloudError(f"axis_xy: expected a finite (2,) x, y [m], got {axis!r}")
-    radius = overlap_radius(a, b, axis) if crop_radius == "auto" else float(crop_radius)
+    radius = overlap_radius(a, b, axis, cell) if crop_radius == "auto" else float(crop_radius)
+    if crop_radius == "auto" and not radius > 0:
+        raise InvalidCloudError(
+            f"crop 'auto': expected both clouds to surround the axis at {axis} [m], got an "
+            "empty sector around it (overlap radius 0): the clouds do not overlap there")
     if not radius > 0:
         raise InvalidCloudError(f"crop_radius: expected 'auto' or a radius > 0 [m], got {crop_radius}")
     ka = np.linalg.norm(a[:, :2] - axis, axis=1) <= radius
@@ -89,21 +93,26 @@ def overlap_axis(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return 0.5 * (lo + hi)
 
 
-def coverage_radius(points: np.ndarray, axis_xy: np.ndarray) -> float:
-    """Largest radius about axis_xy out to which the cloud reaches in every direction [m].
+def coverage_radius(points: np.ndarray, axis_xy: np.ndarray, cell: float = COVERAGE_CELL) -> float:
+    """Largest radius about axis_xy inside which the cloud leaves no empty cell [m].
 
-    The plane is cut into 72 sectors around the axis; the cloud's reach is its farthest point
-    in each sector, and the coverage radius is the smallest reach (0 if a sector is empty).
+    The x–y plane is cut into square cells of side ``cell`` centred on the axis; the radius is
+    the distance from the axis to the nearest point of the nearest empty cell, less half a cell
+    (an occupied cell may be covered only in part). A sparse part (T2's spiral, coils 1 mm
+    apart) does not count as coverage; a grid finer than the cell does.
     """
-    rel = points[:, :2] - axis_xy
-    angle = np.arctan2(rel[:, 1], rel[:, 0])
-    sector = np.floor((angle + np.pi) / (2 * np.pi) * _COVERAGE_SECTORS).astype(int)
-    sector = np.clip(sector, 0, _COVERAGE_SECTORS - 1)
-    reach = np.zeros(_COVERAGE_SECTORS)
-    np.maximum.at(reach, sector, np.linalg.norm(rel, axis=1))
-    return float(reach.min())
+    rel = points[:, :2] - np.asarray(axis_xy)
+    idx = np.floor(rel / cell + 0.5).astype(np.int64)
+    reach = int(np.abs(idx).max()) + 1
+    occupied = np.zeros((2 * reach + 1, 2 * reach + 1), dtype=bool)
+    occupied[idx[:, 0] + reach, idx[:, 1] + reach] = True
+    i, j = np.nonzero(~occupied)
+    centre = np.column_stack([i - reach, j - reach]) * cell
+    nearest = np.clip(np.abs(centre) - 0.5 * cell, 0.0, None)      # nearest point of the cell
+    return float(max(np.linalg.norm(nearest, axis=1).min() - 0.5 * cell, 0.0))
 
 
-def overlap_radius(a: np.ndarray, b: np.ndarray, axis_xy: np.ndarray) -> float:
+def overlap_radius(a: np.ndarray, b: np.ndarray, axis_xy: np.ndarray,
+                   cell: float = COVERAGE_CELL) -> float:
     """The maximum cylinder radius [m] about axis_xy inside which both clouds overlap."""
-    return min(coverage_radius(a, axis_xy), coverage_radius(b, axis_xy))
+    return min(coverage_radius(a, axis_xy, cell), coverage_radius(b, axis_xy, cell))

@@ -55,6 +55,10 @@ class ICPConfig:
     no correspondences on sparse iiOCT clouds. A wide start is harmful here: from 640 µm,
     without curvature correction, ICP drags the flattened OCT cloud into a wrong minimum
     (analytic model eye: MFME 5–7 mm against 0.1–0.5 mm). None runs the single paper stage.
+
+    on_failure="keep": when ICP finds too few correspondences (e.g. a flattened cloud without
+    CC touching a sparse iiOCT cloud only near the fovea) the pipeline keeps the pose reached
+    and reports it in ``PipelineResult.icp.status``, so sweeps still measure that registration.
     """
 
     max_distance: float = 20e-6
@@ -63,6 +67,7 @@ class ICPConfig:
     relative_fitness: float = 1e-6
     coarse_distance: float | None = 80e-6
     max_source_points: int | None = 10000
+    on_failure: str = "keep"
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,9 @@ from octreg import OctregError
 from sim.errors import SimError
 
 from .io import versions, write_json
+from .schema import ScenarioError
+
+RERUN_MODES = ("save", "spawn", "off")
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="eyesim: simulation testbed for robot-assisted vitreoretinal surgery.")
@@ -34,6 +37,117 @@ def _parse_eyes(text: str) -> list[str]:
         raise typer.BadParameter(f"expected a comma-separated list of {', '.join(EYES)}; "
                                  f"got {text!r}", param_hint="--eye")
     return eyes
+
+
+def _choices(text: str, valid: tuple[str, ...], option: str) -> tuple[str, ...]:
+    """A comma-separated option checked against its valid values."""
+    items = tuple(v.strip() for v in text.split(",") if v.strip())
+    bad = [v for v in items if v not in valid]
+    if bad or not items:
+        raise typer.BadParameter(f"expected a comma-separated list of {', '.join(valid)}; "
+                                 f"got {text!r}", param_hint=option)
+    return items
+
+
+def _rerun_mode(mode: str) -> str:
+    if mode not in RERUN_MODES:
+        raise typer.BadParameter(f"expected one of {', '.join(RERUN_MODES)}; got {mode!r}",
+                                 param_hint="--rerun")
+    return mode
+
+
+@app.command()
+def validate(files: list[Path] = typer.Argument(..., help="Scenario TOML files.")):
+    """Check scenario files against the schema; print every problem at once."""
+    from .schema import load
+
+    problems = 0
+    for f in files:
+        try:
+            load(f)
+            console.print(f"[green]ok[/] {f}")
+        except ScenarioError as exc:
+            problems += 1
+            err_console.print(str(exc))
+    if problems:
+        raise typer.Exit(2)
+
+
+@app.command("run")
+def run_cmd(file: Path = typer.Argument(..., help="A scenario TOML file."),
+            out: Path = typer.Option(None, help="Output folder (default runs/<file stem>)."),
+            seed: int = typer.Option(None, help="Override the scenario's seed."),
+            rerun: str = typer.Option("off", help="Rerun recording: save, spawn or off.")):
+    """Simulate and register one scenario; write result.json (and recording.rrd)."""
+    from .record import make_recorder
+    from .runner import run
+    from .schema import load
+
+    mode = _rerun_mode(rerun)
+    scn = load(file)
+    if seed is not None:
+        scn = scn.model_copy(update={"seed": seed})
+    out = out or Path("runs") / file.stem
+    recorder = make_recorder(mode, file.stem, out / "recording.rrd")
+    try:
+        with console.status(f"running {scn.name}"):
+            output = run(scn, recorder=recorder)
+    finally:
+        recorder.close()
+    write_json(out / "result.json", output.figures | {"status": "ok"})
+    console.print(_run_table(output.figures))
+    console.print(f"wrote {out / 'result.json'}")
+
+
+def _run_table(f: dict) -> Table:
+    t = Table(title=f["scenario"]["name"])
+    t.add_column("figure")
+    t.add_column("value", justify="right")
+    for key in ("radius_iioct_mm", "radius_oct_before_cc_mm", "radius_oct_after_cc_mm",
+                "mfme_um", "cd_um", "tre_um", "n_iioct_points", "acquisition_time_s"):
+        t.add_row(key, f"{f[key]:.4g}")
+    t.add_row("icp status", f["icp"]["status"])
+    return t
+
+
+@app.command()
+def sweep(trajectory: str = typer.Option("T1,T2", help="Trajectories."),
+          spacing: str = typer.Option("S1,S2,S3", help="Spacings."),
+          eye: str = typer.Option(",".join(EYES), help="Eyes."),
+          cc: str = typer.Option("off,on", help="Curvature correction off, on or both."),
+          out: Path = typer.Option(Path("runs/sweep"), help="Output folder."),
+          seed: int = typer.Option(None, help="Override every scenario's seed."),
+          rerun: str = typer.Option("off", help="Rerun recordings: save, spawn or off.")):
+    """Seed 000's Table 1 by default: T1/T2 x S1-S3 x CC off/on x both eyes; then the report."""
+    from rich.progress import Progress
+
+    from .report import write_report
+    from .sweep import SweepFilter, plan_runs, sweep as run_sweep
+
+    flt = SweepFilter(_choices(trajectory, ("T1", "T2"), "--trajectory"),
+                      _choices(spacing, ("S1", "S2", "S3"), "--spacing"),
+                      _choices(eye, EYES, "--eye"),
+                      tuple(v == "on" for v in _choices(cc, ("off", "on"), "--cc")))
+    runs = plan_runs(flt, seed)
+    with Progress(console=console) as bar:
+        task = bar.add_task("sweep", total=len(runs))
+        rows = run_sweep(runs, out, _rerun_mode(rerun),
+                         progress=lambda i, name: bar.update(task, completed=i, description=name))
+        bar.update(task, completed=len(runs))
+    report = write_report(out)
+    failed = [r["run"] for r in rows if r["status"] != "ok"]
+    console.print(f"{len(rows)} runs, {len(failed)} not ok; report: {report}")
+
+
+@app.command()
+def report(folder: Path = typer.Argument(..., help="A sweep output folder.")):
+    """Re-render report.md, table1.csv and the figures of a sweep folder."""
+    from .report import write_report
+
+    try:
+        console.print(f"wrote {write_report(folder)}")
+    except FileNotFoundError as exc:
+        raise typer.BadParameter(str(exc), param_hint="FOLDER") from None
 
 
 @app.command()
@@ -85,6 +199,6 @@ def main() -> None:
     theirs from the parser)."""
     try:
         app()
-    except (OctregError, SimError) as exc:
+    except (OctregError, SimError, ScenarioError) as exc:
         err_console.print(f"[bold red]error:[/] {exc}")
         sys.exit(2)

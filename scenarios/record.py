@@ -1,0 +1,99 @@
+"""Rerun recordings of runs: the only module that imports rerun.
+
+A run logs through a ``Recorder``; ``NullRecorder`` (the default) does nothing, so the runner
+never depends on a viewer. ``RerunRecorder`` writes ``recording.rrd`` (or spawns a viewer) with
+its own ``RecordingStream`` per run, so sweeps never mix runs. Everything is logged in metres.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+class NullRecorder:
+    """A recorder that records nothing."""
+
+    def mesh(self, path: str, vertices, faces, color=(200, 120, 110)) -> None: ...
+    def points(self, path: str, points, color=None, values=None, radius=15e-6) -> None: ...
+    def path(self, path: str, points, color=(255, 255, 255)) -> None: ...
+    def scalar(self, path: str, value: float, step: int = 0) -> None: ...
+    def image(self, path: str, image) -> None: ...
+    def text(self, path: str, markdown: str) -> None: ...
+    def close(self) -> None: ...
+
+
+class RerunRecorder(NullRecorder):
+    """Logs to a Rerun recording: saved to ``rrd_path`` (mode "save") or to a viewer ("spawn")."""
+
+    def __init__(self, name: str, mode: str, rrd_path: Path | None = None):
+        import rerun as rr
+
+        self._rr = rr
+        self.rec = rr.RecordingStream("eyesim", recording_id=name)
+        if mode == "spawn":
+            self.rec.spawn(default_blueprint=blueprint())
+        elif mode == "save":
+            Path(rrd_path).parent.mkdir(parents=True, exist_ok=True)
+            self.rec.save(str(rrd_path), default_blueprint=blueprint())
+        else:
+            raise ValueError(f"rerun mode: expected 'save' or 'spawn', got {mode!r}")
+        self.rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+
+    def mesh(self, path, vertices, faces, color=(200, 120, 110)):
+        self.rec.log(path, self._rr.Mesh3D(vertex_positions=np.asarray(vertices, np.float32),
+                                           triangle_indices=np.asarray(faces, np.uint32),
+                                           albedo_factor=[*color, 255]), static=True)
+
+    def points(self, path, points, color=None, values=None, radius=15e-6):
+        colors = distance_colors(values) if values is not None else color
+        self.rec.log(path, self._rr.Points3D(np.asarray(points, np.float32), colors=colors,
+                                             radii=radius), static=True)
+
+    def path(self, path, points, color=(255, 255, 255)):
+        self.rec.log(path, self._rr.LineStrips3D([np.asarray(points, np.float32)],
+                                                 colors=[color], radii=5e-6), static=True)
+
+    def scalar(self, path, value, step=0):
+        self.rec.set_time("run", sequence=step)
+        self.rec.log(path, self._rr.Scalars(float(value)))
+
+    def image(self, path, image):
+        self.rec.log(path, self._rr.Image(np.asarray(image)), static=True)
+
+    def text(self, path, markdown):
+        self.rec.log(path, self._rr.TextDocument(markdown, media_type="text/markdown"),
+                     static=True)
+
+    def close(self):
+        self.rec.flush()
+        self.rec.disconnect()
+
+
+def distance_colors(values, vmax: float | None = None) -> np.ndarray:
+    """(N, 3) uint8 colours of distances [m]: blue (0) -> red (vmax, default 95th percentile)."""
+    v = np.asarray(values, dtype=float)
+    top = vmax if vmax is not None else max(float(np.percentile(v, 95)), 1e-12)
+    t = np.clip(v / top, 0.0, 1.0)[:, None]
+    return (255 * ((1 - t) * np.array([0.15, 0.35, 0.9]) + t * np.array([0.9, 0.15, 0.1]))
+            ).astype(np.uint8)
+
+
+def blueprint():
+    """3-D scene beside the B-scan, metrics and the run summary below."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(name="scene", origin="/"),
+            rrb.Vertical(rrb.Spatial2DView(name="B-scan", origin="/oct/bscan"),
+                         rrb.TimeSeriesView(name="metrics", origin="/metrics"),
+                         rrb.TextDocumentView(name="summary", origin="/summary")),
+            column_shares=[3, 2]),
+        collapse_panels=True)
+
+
+def make_recorder(mode: str, name: str, rrd_path: Path | None):
+    """NullRecorder for mode "off", else a RerunRecorder."""
+    return NullRecorder() if mode == "off" else RerunRecorder(name, mode, rrd_path)

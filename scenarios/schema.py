@@ -1,0 +1,118 @@
+"""Scenario files: a strict pydantic schema (unknown keys are errors), units in the key names,
+converted to SI once by ``Scenario.si()``.
+
+A scenario file is TOML; ``load(path)`` returns a validated ``Scenario`` or raises
+``ScenarioError`` listing every problem, one line per bad field.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class EyeSection(_Strict):
+    preset: Literal["model_eye", "porcine"]
+    closed_sky: bool = False
+
+
+class RobotSection(_Strict):
+    name: Literal["sher", "rcm4dof"]
+    mode: Literal["kinematic", "physics"] = "kinematic"
+    encoder_noise_um: float = Field(1.0, ge=0.0)
+
+
+class TrajectorySection(_Strict):
+    name: Literal["T1", "T2"]
+    spacing: Literal["S1", "S2", "S3"]
+    source: Literal["subsampled", "acquired"] = "subsampled"
+    speed_mm_s: float | None = Field(None, gt=0.0)   # None: spacing x rate (seed 000)
+    rate_hz: float = Field(40.0, gt=0.0)
+    standoff_mm: float = Field(3.0, gt=0.0)
+
+
+class IioctSection(_Strict):
+    distance_noise_um: float = Field(5.0, ge=0.0)
+
+
+class OctSection(_Strict):
+    grid: tuple[int, int] = (512, 128)
+    annotation_noise_um: float = Field(10.0, ge=0.0)
+    pose_offset_mm: float = Field(2.0, ge=0.0)
+
+
+class IcpSection(_Strict):
+    max_distance_um: float = Field(20.0, gt=0.0)
+    max_iterations: int = Field(100, ge=1)
+    relative_rmse: float = Field(1e-6, gt=0.0)
+    coarse_distance_um: float | None = Field(80.0, gt=0.0)
+
+
+class PipelineSection(_Strict):
+    curvature_correction: bool = True
+    method: Literal["icp"] = "icp"
+    icp: IcpSection = IcpSection()
+
+
+class Scenario(_Strict):
+    """One registration run (seed 000)."""
+
+    name: str
+    kind: Literal["registration"] = "registration"
+    seed: int = 0
+    eye: EyeSection
+    robot: RobotSection
+    trajectory: TrajectorySection
+    iioct: IioctSection = IioctSection()
+    oct: OctSection = OctSection()
+    pipeline: PipelineSection = PipelineSection()
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be read or validated; the message lists every problem."""
+
+
+def load(path: Path) -> Scenario:
+    """Read and validate a scenario TOML file."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    return parse(data, source=str(path))
+
+
+def parse(data: dict, source: str = "scenario") -> Scenario:
+    """Validate a scenario given as a dict; raises ScenarioError with one line per problem."""
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        raise ScenarioError(format_errors(exc, source)) from None
+
+
+def format_errors(exc: ValidationError, source: str) -> str:
+    """One line per bad field: where, what was expected, what was given."""
+    lines = [f"{source}: {exc.error_count()} problem(s)"]
+    for err in exc.errors():
+        where = ".".join(str(p) for p in err["loc"]) or "(top level)"
+        given = err.get("input")
+        shown = "" if err["type"] == "missing" else f" (got {given!r})"
+        lines.append(f"  {where}: {_expected(err)}{shown}")
+    return "\n".join(lines)
+
+
+def _expected(err: dict) -> str:
+    if err["type"] == "extra_forbidden":
+        return "unknown key (misspelled?)"
+    if err["type"] == "literal_error":
+        return "expected one of " + err["ctx"]["expected"]
+    return err["msg"]

@@ -1,0 +1,127 @@
+"""Sweeps: many registration runs, one row each in ``sweep.csv``, every run's files in its own
+folder. The default is seed 000's Table 1: T1/T2 x S1–S3 x CC off/on x both eyes (24 runs).
+
+Runs share one ``Acquirer``, so each scene, OCT volume and dense iiOCT scan is made once. A run
+whose registration fails is a row with its error, not the end of the sweep. The table is
+rewritten (atomically) after every run, so an interrupted sweep keeps what it finished.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from octreg import OctregError
+
+from .acquire import Acquirer
+from .io import write_json
+from .record import make_recorder
+from .runner import run
+from .schema import Scenario, load
+
+SCENARIO_DIR = Path(__file__).parent / "registration"
+COLUMNS = ("run", "eye", "trajectory", "spacing", "cc", "status", "mfme_um", "cd_um", "tre_um",
+           "radius_iioct_mm", "radius_oct_before_cc_mm", "radius_oct_after_cc_mm",
+           "n_iioct_points", "acquisition_time_s", "t_simulation_s", "t_sphere_fit_s",
+           "t_curvature_correction_s", "t_initial_alignment_s", "t_icp_s", "t_metrics_s")
+
+
+@dataclass(frozen=True)
+class SweepFilter:
+    """Which runs: values allowed per axis (None: all)."""
+
+    trajectories: tuple[str, ...] = ("T1", "T2")
+    spacings: tuple[str, ...] = ("S1", "S2", "S3")
+    eyes: tuple[str, ...] = ("model_eye", "porcine")
+    cc: tuple[bool, ...] = (False, True)
+
+
+def plan_runs(flt: SweepFilter, seed: int | None = None,
+              directory: Path = SCENARIO_DIR) -> list[tuple[str, Scenario]]:
+    """(run name, scenario) for every shipped scenario file and CC value the filter admits."""
+    runs = []
+    for path in sorted(Path(directory).glob("*.toml")):
+        scn = load(path)
+        t = scn.trajectory
+        if scn.eye.preset not in flt.eyes or t.name not in flt.trajectories \
+                or t.spacing not in flt.spacings:
+            continue
+        if seed is not None:
+            scn = scn.model_copy(update={"seed": seed})
+        for cc in flt.cc:
+            pipe = scn.pipeline.model_copy(update={"curvature_correction": cc})
+            runs.append((f"{path.stem}_{'cc' if cc else 'nocc'}",
+                         scn.model_copy(update={"pipeline": pipe})))
+    return runs
+
+
+def sweep(runs: list[tuple[str, Scenario]], out: Path, rerun: str = "off",
+          progress: Callable[[int, str], None] = lambda i, name: None) -> list[dict]:
+    """Run every (name, scenario); write out/<name>/{result.json, distances.npz} and
+    out/sweep.csv; returns the rows. ``progress(done, name)`` is called before each run."""
+    out = Path(out)
+    acquirer, rows = Acquirer(), []
+    for i, (name, scn) in enumerate(runs):
+        progress(i, name)
+        rows.append(_one(name, scn, out / name, acquirer, rerun))
+        write_table(out / "sweep.csv", rows)
+    return rows
+
+
+def _one(name: str, scn: Scenario, folder: Path, acquirer: Acquirer, rerun: str) -> dict:
+    base = {"run": name, "eye": scn.eye.preset, "trajectory": scn.trajectory.name,
+            "spacing": scn.trajectory.spacing, "cc": scn.pipeline.curvature_correction}
+    recorder = make_recorder(rerun, name, folder / "recording.rrd")
+    try:
+        output = run(scn, acquirer, recorder)
+    except OctregError as exc:
+        write_json(folder / "result.json", {"scenario": scn.model_dump(mode="json"),
+                                            "status": "failed", "error": str(exc)})
+        return base | {"status": f"failed: {exc}"}
+    finally:
+        recorder.close()
+    write_json(folder / "result.json", output.figures | {"status": "ok"})
+    _write_npz(folder / "distances.npz", distances=output.distances, in_crop=output.in_crop)
+    icp_status = output.figures["icp"]["status"]
+    status = "ok" if icp_status == "ok" else f"ICP stopped early, pose kept: {icp_status}"
+    return base | {"status": status} | _row_figures(output.figures)
+
+
+def _row_figures(f: dict) -> dict:
+    row = {k: f[k] for k in COLUMNS if k in f}
+    row.update({f"t_{k}_s": v for k, v in f["timings_s"].items()})
+    return row
+
+
+def write_table(path: Path, rows: list[dict]) -> None:
+    """sweep.csv, written atomically."""
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=COLUMNS, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    _atomic_write(path, buf.getvalue().encode())
+
+
+def _write_npz(path: Path, **arrays) -> None:
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    _atomic_write(path, buf.getvalue())
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
