@@ -31,3 +31,34 @@ def test_bad_option_exits_2_and_writes_nothing(tmp_path: Path):
 
 def test_unknown_command_exits_2():
     assert _run("frobnicate").returncode == 2
+
+
+SCENARIO = Path(__file__).parents[1] / "scenarios" / "registration" / "model_eye_T2_S3.toml"
+
+
+def test_validate_reports_every_problem(tmp_path: Path):
+    assert _run("validate", str(SCENARIO)).returncode == 0
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\n[eye]\npreset = "human"\n[robot]\nname = "sher"\nspeed = 3\n')
+    out = _run("validate", str(bad))
+    assert out.returncode == 2
+    assert "eye.preset" in out.stderr and "robot.speed" in out.stderr and "trajectory" in out.stderr
+
+
+def test_run_writes_result(tmp_path: Path):
+    out = _run("run", str(SCENARIO), "--out", str(tmp_path / "r"))
+    assert out.returncode == 0, out.stderr[-2000:]
+    data = json.loads((tmp_path / "r" / "result.json").read_text())
+    assert data["scenario"]["name"] == "model_eye T2 S3" and data["cd_um"] > 0
+
+
+def test_bad_input_exits_2_without_partial_results(tmp_path: Path):
+    for args in (("run", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "a")),
+                 ("run", str(SCENARIO), "--rerun", "maybe", "--out", str(tmp_path / "b")),
+                 ("sweep", "--eye", "human", "--out", str(tmp_path / "c")),
+                 ("sweep", "--spacing", "S4", "--out", str(tmp_path / "d")),
+                 ("report", str(tmp_path))):
+        out = _run(*args)
+        assert out.returncode == 2, (args, out.stderr[-500:])
+        assert "Traceback" not in out.stderr
+    assert not any((tmp_path / n).exists() for n in "abcd")

@@ -36,19 +36,28 @@ def _planes():
 def test_crop_removes_the_regions_covered_by_one_cloud_only():
     a, b = _planes()
     assert chamfer_distance(a, b) > 0.3                         # a's margin counts as error
-    assert chamfer_distance(a, b, crop_radius="auto") == pytest.approx(1e-5)
+    assert chamfer_distance(a, b, crop_radius="auto", cell=0.5) == pytest.approx(1e-5)
 
 
 def test_auto_radius_is_the_largest_common_coverage():
     a, b = _planes()
     axis = np.zeros(2)
-    assert coverage_radius(a, axis) == pytest.approx(5.0, rel=0.01)
-    assert overlap_radius(a, b, axis) == pytest.approx(3.0, rel=0.01)
-    ca, cb = crop_to_cylinder(a, b, "auto", axis)
-    r = overlap_radius(a, b, axis)
+    assert coverage_radius(a, axis, cell=0.25) == pytest.approx(5.0, abs=0.25)
+    assert overlap_radius(a, b, axis, cell=0.25) == pytest.approx(3.0, abs=0.25)
+    ca, cb = crop_to_cylinder(a, b, "auto", axis, cell=0.25)
+    r = overlap_radius(a, b, axis, cell=0.25)
     assert np.linalg.norm(ca[:, :2], axis=1).max() <= r
     assert np.linalg.norm(cb[:, :2], axis=1).max() <= r
     assert len(ca) == len(cb)                                   # same grid inside the disc
+
+
+def test_sparse_spiral_does_not_count_as_coverage():
+    grid = np.column_stack([grid_xy(2.5e-3, 51), np.zeros(51 * 51)])          # 5 x 5 mm
+    t = np.linspace(0, 10 * np.pi, 4000)
+    spiral = np.column_stack([5e-3 * t / t[-1] * np.cos(t), 5e-3 * t / t[-1] * np.sin(t),
+                              np.zeros_like(t)])                               # coils 1 mm apart
+    r = coverage_radius(np.vstack([grid, spiral]), np.zeros(2))
+    assert 2.0e-3 <= r <= 2.75e-3                                             # the grid, not 5 mm
 
 
 def test_crop_with_a_given_radius_and_axis():
