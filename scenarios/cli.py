@@ -30,15 +30,6 @@ def _root() -> None:
     """eyesim: simulation testbed for robot-assisted vitreoretinal surgery."""
 
 
-def _parse_eyes(text: str) -> list[str]:
-    eyes = [e.strip() for e in text.split(",") if e.strip()]
-    bad = [e for e in eyes if e not in EYES]
-    if bad or not eyes:
-        raise typer.BadParameter(f"expected a comma-separated list of {', '.join(EYES)}; "
-                                 f"got {text!r}", param_hint="--eye")
-    return eyes
-
-
 def _choices(text: str, valid: tuple[str, ...], option: str) -> tuple[str, ...]:
     """A comma-separated option checked against its valid values."""
     items = tuple(v.strip() for v in text.split(",") if v.strip())
@@ -157,7 +148,7 @@ def demo(out: Path = typer.Option(Path("runs/demo"), help="Output folder for res
     """Seed-000 registration on analytic clouds: radii before/after CC, MFME, Chamfer, true TRE."""
     from .demo import run_demo
 
-    eyes = _parse_eyes(eye)
+    eyes = list(_choices(eye, EYES, "--eye"))
     with console.status("registering") as status:
         rows = run_demo(eyes, seed, progress=lambda msg: status.update(msg))
     path = write_json(out / "result.json", {"seed": seed, "eyes": rows, "versions": versions()})

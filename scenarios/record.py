@@ -15,6 +15,8 @@ import numpy as np
 class NullRecorder:
     """A recorder that records nothing."""
 
+    enabled = False
+
     def mesh(self, path: str, vertices, faces, color=(200, 120, 110)) -> None: ...
     def points(self, path: str, points, color=None, values=None, radius=15e-6) -> None: ...
     def path(self, path: str, points, color=(255, 255, 255)) -> None: ...
@@ -26,6 +28,8 @@ class NullRecorder:
 
 class RerunRecorder(NullRecorder):
     """Logs to a Rerun recording: saved to ``rrd_path`` (mode "save") or to a viewer ("spawn")."""
+
+    enabled = True
 
     def __init__(self, name: str, mode: str, rrd_path: Path | None = None):
         import rerun as rr

@@ -18,6 +18,8 @@ from scipy.spatial import cKDTree
 from octreg import (ICPConfig, Landmarks, PipelineResult, RegistrationConfig, SurfaceCloud,
                     nearest_distances, overlap_radius, register, to_zup)
 
+from sim.eye_model import retina_mesh
+
 from .acquire import Acquirer, IioctCloud, OctCloud, streams
 from .evaluation import true_fiducial_tre
 from .io import versions
@@ -118,9 +120,9 @@ def _figures(scn, res, oct_cloud, target, acquirer, acquisition_s, sim_s) -> dic
 
 def _record(rec, acquirer, scn, oct_cloud, target, res, distances) -> None:
     """Scene, tip path, clouds per stage, fiducials, distance colouring, a B-scan, figures."""
+    if not rec.enabled:
+        return
     scene = acquirer.scene(scn)
-    from sim.eye_model import retina_mesh
-
     mesh = retina_mesh(scene.eye)
     T = scene.T_world_eye
     rec.mesh("/eye/retina", np.asarray(mesh.vertices) @ T[:3, :3].T + T[:3, 3], mesh.faces)
