@@ -136,5 +136,8 @@ def _record(rec, acquirer, scn, oct_cloud, target, res, distances) -> None:
                radius=60e-6)
     volume = oct_cloud.cscan.volume
     rec.image("/oct/bscan", volume[:, :, volume.shape[2] // 2].T)
+    for key, value in (("cd_um", res.chamfer * 1e6), ("mfme_um", res.mfme * 1e6),
+                       ("radius_after_cc_mm", res.sphere_corrected.radius * 1e3)):
+        rec.scalar(f"/metrics/{key}", value)
     rec.text("/summary", f"# {scn.name}\nCC: {scn.pipeline.curvature_correction}; "
                          f"CD {res.chamfer * 1e6:.1f} µm; MFME {res.mfme * 1e6:.1f} µm")
