@@ -83,8 +83,10 @@ def run_cmd(file: Path = typer.Argument(..., help="A scenario TOML file."),
     try:
         with console.status(f"running {scn.name}"):
             output = run(scn, recorder=recorder)
-    finally:
-        recorder.close()
+    except BaseException:
+        recorder.discard()                       # nothing half-written is left behind
+        raise
+    recorder.close()
     write_json(out / "result.json", output.figures | {"status": "ok"})
     console.print(_run_table(output.figures))
     console.print(f"wrote {out / 'result.json'}")

@@ -24,6 +24,7 @@ class NullRecorder:
     def image(self, path: str, image) -> None: ...
     def text(self, path: str, markdown: str) -> None: ...
     def close(self) -> None: ...
+    def discard(self) -> None: ...
 
 
 class RerunRecorder(NullRecorder):
@@ -36,6 +37,7 @@ class RerunRecorder(NullRecorder):
 
         self._rr = rr
         self.rec = rr.RecordingStream("eyesim", recording_id=name)
+        self.rrd_path = Path(rrd_path) if mode == "save" else None
         if mode == "spawn":
             self.rec.spawn(default_blueprint=blueprint())
         elif mode == "save":
@@ -73,6 +75,12 @@ class RerunRecorder(NullRecorder):
     def close(self):
         self.rec.flush()
         self.rec.disconnect()
+
+    def discard(self):
+        """Close and delete a half-written recording (the run failed)."""
+        self.rec.disconnect()
+        if self.rrd_path is not None:
+            self.rrd_path.unlink(missing_ok=True)
 
 
 def distance_colors(values, vmax: float | None = None) -> np.ndarray:

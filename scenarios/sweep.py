@@ -82,11 +82,14 @@ def _one(name: str, scn: Scenario, folder: Path, acquirer: Acquirer, rerun: str)
     try:
         output = run(scn, acquirer, recorder)
     except OctregError as exc:
+        recorder.discard()
         write_json(folder / "result.json", {"scenario": scn.model_dump(mode="json"),
                                             "status": "failed", "error": str(exc)})
         return base | {"status": f"failed: {exc}"}
-    finally:
-        recorder.close()
+    except BaseException:
+        recorder.discard()
+        raise
+    recorder.close()
     write_json(folder / "result.json", output.figures | {"status": "ok"})
     _write_npz(folder / "distances.npz", distances=output.distances, in_crop=output.in_crop)
     icp_status = output.figures["icp"]["status"]

@@ -113,3 +113,10 @@ def test_rerun_recording_verifies(tmp_path):
     out = subprocess.run([rerun, "rrd", "verify", str(tmp_path / "recording.rrd")],
                          capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-2000:]
+
+
+def test_a_failed_run_leaves_no_recording(tmp_path):
+    rec = make_recorder("save", "failed", tmp_path / "recording.rrd")
+    rec.points("/clouds/iioct", np.zeros((3, 3)))
+    rec.discard()
+    assert not (tmp_path / "recording.rrd").exists()
