@@ -56,6 +56,11 @@ class ICPConfig:
     without curvature correction, ICP drags the flattened OCT cloud into a wrong minimum
     (analytic model eye: MFME 5–7 mm against 0.1–0.5 mm). None runs the single paper stage.
 
+    normal_neighbours=10 (open3d's kNN normals on the target): on sparse iiOCT clouds (S3:
+    300 µm) 30 neighbours span 1.6 mm and smooth away the foveal pit and the ONH, the only
+    features that pin the rotation about the eye centre (sweep, model eye T1 S3 with CC: true
+    TRE 521 µm with 30, 138 µm with 10; unchanged at S1).
+
     on_failure="keep": when ICP finds too few correspondences (e.g. a flattened cloud without
     CC touching a sparse iiOCT cloud only near the fovea) the pipeline keeps the pose reached
     and reports it in ``PipelineResult.icp.status``, so sweeps still measure that registration.
@@ -68,6 +73,7 @@ class ICPConfig:
     coarse_distance: float | None = 80e-6
     max_source_points: int | None = 10000
     on_failure: str = "keep"
+    normal_neighbours: int = 10
 
 
 @dataclass(frozen=True)
