@@ -55,7 +55,7 @@ class Acquirer:
     """Makes and caches scenes, C-scans and iiOCT scans of scenarios."""
 
     def __init__(self):
-        self._scenes, self._cscans, self._scans = {}, {}, {}
+        self._scenes, self._octs, self._scans = {}, {}, {}
 
     def scene(self, scn: Scenario) -> Scene:
         key = (scn.eye.preset, scn.eye.closed_sky, scn.robot.name)
@@ -65,12 +65,13 @@ class Acquirer:
         return self._scenes[key]
 
     def oct(self, scn: Scenario) -> OctCloud:
+        """The segmented OCT source of the scenario's eye (rendered and segmented once)."""
         key = (scn.eye.preset, scn.eye.closed_sky, scn.oct.grid, scn.seed)
-        if key not in self._cscans:
-            self._cscans[key] = _render(self.scene(scn), scn, streams(scn.seed)["oct"])
-        cscan = self._cscans[key]
-        pts = to_zup(cscan_surface(cscan.volume, cscan.voxel_size, SURFACE_THRESHOLD))
-        return OctCloud(pts, cscan)
+        if key not in self._octs:
+            cscan = _render(self.scene(scn), scn, streams(scn.seed)["oct"])
+            pts = to_zup(cscan_surface(cscan.volume, cscan.voxel_size, SURFACE_THRESHOLD))
+            self._octs[key] = OctCloud(pts, cscan)
+        return self._octs[key]
 
     def iioct(self, scn: Scenario) -> tuple[IioctCloud, float]:
         """The target cloud and its acquisition time [s] at the scenario's speed and rate."""
