@@ -1,7 +1,9 @@
 """Sweeps: many registration runs, one row each in ``sweep.csv``, every run's files in its own
 folder. The default is seed 000's Table 1: T1/T2 x S1–S3 x CC off/on x both eyes (24 runs).
 
-Runs share one ``Acquirer``, so each scene, OCT volume and dense iiOCT scan is made once. A run
+With Rerun on, every run writes its own ``recording.rrd`` and ``sweep.rrd`` holds the metrics
+as scalars over the runs. Runs share one ``Acquirer``, so each scene, OCT volume and dense
+iiOCT scan is made once. A run
 whose registration fails is a row with its error, not the end of the sweep. The table is
 rewritten (atomically) after every run, so an interrupted sweep keeps what it finished.
 """
@@ -68,11 +70,22 @@ def sweep(runs: list[tuple[str, Scenario]], out: Path, rerun: str = "off",
     out/sweep.csv; returns the rows. ``progress(done, name)`` is called before each run."""
     out = Path(out)
     acquirer, rows = Acquirer(), []
+    overview = make_recorder("save" if rerun != "off" else "off", "sweep", out / "sweep.rrd")
     for i, (name, scn) in enumerate(runs):
         progress(i, name)
         rows.append(_one(name, scn, out / name, acquirer, rerun))
         write_table(out / "sweep.csv", rows)
+        _log_overview(overview, rows[-1], i)
+    overview.close()
     return rows
+
+
+def _log_overview(rec, row: dict, step: int) -> None:
+    """The sweep's metrics as scalars over the runs (one series per eye and CC setting)."""
+    tag = f"{row['eye']}/{'cc' if row['cc'] else 'nocc'}"
+    for key in ("cd_um", "mfme_um", "tre_um"):
+        if key in row:
+            rec.scalar(f"/metrics/{tag}/{key}", row[key], step)
 
 
 def _one(name: str, scn: Scenario, folder: Path, acquirer: Acquirer, rerun: str) -> dict:

@@ -120,3 +120,15 @@ def test_a_failed_run_leaves_no_recording(tmp_path):
     rec.points("/clouds/iioct", np.zeros((3, 3)))
     rec.discard()
     assert not (tmp_path / "recording.rrd").exists()
+
+
+def test_sweep_recordings_verify(tmp_path):
+    rerun = shutil.which("rerun", path=str(Path(sys.executable).parent))
+    runs = [(n, s.model_copy(update={"oct": s.oct.model_copy(update={"grid": (128, 32)})}))
+            for n, s in plan_runs(SweepFilter(trajectories=("T2",), spacings=("S3",),
+                                              eyes=("model_eye",), cc=(True,)))]
+    sweep(runs, tmp_path, rerun="save")
+    files = [tmp_path / "sweep.rrd", tmp_path / runs[0][0] / "recording.rrd"]
+    out = subprocess.run([rerun, "rrd", "verify", *map(str, files)], capture_output=True,
+                         text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
