@@ -1,0 +1,294 @@
+"""Needle-tip localisation in an OCT C-scan (seed 001, section II-C), classical variant.
+
+Seed 001 segments the needle with a 3D U-Net, takes the centre of the segmentation, the
+outermost point of the needle mesh as the tip and the B-scan through the centre for display.
+``ThresholdTipDetector`` does the same from intensities alone:
+
+1. threshold the volume;
+2. remove large flat layers (target board, retina surface): per A-scan, the first bright run
+   (cut at the layer's thickness) when its first bright voxel lies within ``layer_tolerance``
+   of the median first-surface depth over ``layer_window``; an 80 um needle is too narrow to
+   move that median (keep the window several needle widths wide), so it stays;
+3. connected components (26-connected, ``scipy.ndimage.label``); the needle is the largest
+   component with >= ``min_voxels`` voxels and elongation sqrt(l1 / l2) >= ``min_elongation``
+   (l1 >= l2 the two largest PCA eigenvalues of its voxel positions in metres);
+4. the axis is the principal PCA direction; the tip is the outermost point along it at the end
+   farther from the volume border (the needle enters through the border, its tip is inside).
+
+Volumes are (U, V, W) arrays in the ``oct`` frame: U lateral fast axis, V depth away from the
+scanner, W slow axis; voxel (i, j, k) sits at (i du, j dv, k dw) [m], as in ``cscan_surface``.
+Any detector with ``detect(volume, voxel_size) -> TipDetection`` (``TipDetector``), e.g. a
+learned one, plugs into ``locate_tip``, which checks input and output.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from scipy import ndimage
+
+from .errors import InvalidCloudError, OctregError
+
+_CONNECTIVITY = np.ones((3, 3, 3), dtype=bool)
+_MEDIAN_TAPS = 15              # taps per axis of the sparse median footprint (speed)
+_LAYER_RUN_PERCENTILE = 90     # layer thickness: this percentile of its first-run lengths
+
+
+class NeedleNotFoundError(OctregError):
+    """No needle with a tip inside the volume was found."""
+
+
+@dataclass(frozen=True)
+class TipDetection:
+    """A needle tip found in one volume.
+
+    tip: (3,) [m] in the oct frame; tip_voxel: (3,) float voxel indices (tip / voxel_size);
+    axis: (3,) unit needle direction, from where it enters toward the tip; n_voxels: voxels of
+    the needle segmentation; bscan_w: W index of the B-scan through the needle centre;
+    confidence: in [0, 1] (threshold detector: the needle's share of the voxels of all
+    needle-like components, 1.0 = unambiguous); elongation: sqrt(l1 / l2) of the needle's PCA;
+    entry_clearance: distance [m] of the other end to the volume border (~0 when the needle
+    enters through the border; large: the tip end was a guess). NaN: not measured.
+    """
+
+    tip: np.ndarray
+    tip_voxel: np.ndarray
+    axis: np.ndarray
+    n_voxels: int
+    bscan_w: int
+    confidence: float
+    elongation: float = math.nan
+    entry_clearance: float = math.nan
+
+    def bscan(self, volume: np.ndarray) -> np.ndarray:
+        """The (U, V) B-scan through the needle centre, for display."""
+        return np.asarray(volume)[:, :, self.bscan_w]
+
+
+@runtime_checkable
+class TipDetector(Protocol):
+    """Anything that finds the needle tip in a (U, V, W) volume with voxel size (3,) [m]."""
+
+    def detect(self, volume: np.ndarray, voxel_size) -> TipDetection:
+        """Return the tip or raise NeedleNotFoundError."""
+        ...
+
+
+def locate_tip(volume, voxel_size, detector: TipDetector) -> TipDetection:
+    """Run ``detector`` on a checked volume and check its answer (a finite tip in the volume)."""
+    vol, size = check_volume(volume), check_voxel_size(voxel_size)
+    if not isinstance(detector, TipDetector):
+        raise InvalidCloudError(
+            f"locate_tip: expected a TipDetector (with detect(volume, voxel_size)), got "
+            f"{type(detector).__name__}")
+    found = detector.detect(vol, size)
+    if not isinstance(found, TipDetection):
+        raise NeedleNotFoundError(
+            f"locate_tip: expected a TipDetection from {type(detector).__name__}, got "
+            f"{type(found).__name__}")
+    extent = (np.array(vol.shape) - 1) * size
+    tip = np.asarray(found.tip, dtype=np.float64)
+    if tip.shape != (3,) or not np.isfinite(tip).all() or (tip < 0).any() or (tip > extent).any():
+        raise NeedleNotFoundError(
+            f"locate_tip: expected a tip inside the volume [0, {extent}] m, got {found.tip!r}")
+    return found
+
+
+@dataclass(frozen=True)
+class ThresholdTipDetector:
+    """Threshold + connected components + PCA tip detector (see the module docstring).
+
+    threshold: intensity of needle voxels (>=); min_voxels; min_elongation (> 1);
+    remove_layers: strip large flat layers first; layer_window [m]: lateral size of the
+    median that finds them; layer_tolerance [m]: depth band around it; border_voxels: a tip
+    end closer than this to the border means the needle crosses the volume (error).
+    """
+
+    threshold: float
+    min_voxels: int = 50
+    min_elongation: float = 3.0
+    remove_layers: bool = True
+    layer_window: float = 400e-6
+    layer_tolerance: float = 20e-6
+    border_voxels: float = 2.0
+
+    def __post_init__(self):
+        _check_positive(self, "layer_window", "layer_tolerance", "border_voxels")
+        if not np.isfinite(self.threshold):
+            raise InvalidCloudError(f"threshold: expected a finite number, got {self.threshold!r}")
+        if int(self.min_voxels) != self.min_voxels or self.min_voxels < 4:
+            raise InvalidCloudError(
+                f"min_voxels: expected an integer >= 4, got {self.min_voxels!r}")
+        if not self.min_elongation > 1.0:
+            raise InvalidCloudError(
+                f"min_elongation: expected > 1, got {self.min_elongation!r}")
+
+    def detect(self, volume, voxel_size) -> TipDetection:
+        """Find the needle tip in a (U, V, W) volume; raises NeedleNotFoundError."""
+        vol, size = check_volume(volume), check_voxel_size(voxel_size)
+        bright = vol >= self.threshold
+        n_bright = int(bright.sum())
+        if self.remove_layers:
+            bright &= ~flat_layer_mask(bright, size, self.layer_window, self.layer_tolerance)
+        labels, n = ndimage.label(bright, structure=_CONNECTIVITY)
+        parts = _components(labels, size, self.min_voxels)
+        needles = [c for c in parts if c.elongation >= self.min_elongation]
+        if not needles:
+            raise NeedleNotFoundError(self._not_found(n_bright, labels, n, parts))
+        best = max(needles, key=lambda c: c.n_voxels)
+        share = best.n_voxels / sum(c.n_voxels for c in needles)
+        return _tip_of(best, vol.shape, size, share, self.border_voxels)
+
+    def _not_found(self, n_bright: int, labels: np.ndarray, n: int, parts) -> str:
+        sizes = np.sort(np.bincount(labels.ravel())[1:])[::-1][:3].tolist()
+        seen = ", ".join(f"{c.n_voxels} voxels with elongation {c.elongation:.1f}"
+                         for c in sorted(parts, key=lambda c: -c.n_voxels)[:3])
+        return (f"ThresholdTipDetector: expected a needle (>= {self.min_voxels} voxels, "
+                f"elongation >= {self.min_elongation}) at threshold {self.threshold}, got "
+                f"{n_bright} bright voxels and {n} components"
+                f"{' after layer removal' if self.remove_layers else ''}, the largest with "
+                f"{sizes} voxels{'; candidates: ' + seen if seen else ''}")
+
+
+def flat_layer_mask(bright: np.ndarray, voxel_size: np.ndarray, window: float,
+                    tolerance: float) -> np.ndarray:
+    """(U, V, W) bool: the first bright run of every A-scan that starts on a large flat layer.
+
+    bright: (U, V, W) bool. An A-scan starts on the layer when its first bright voxel is within
+    ``tolerance`` [m] of the median first-bright depth over a ``window`` [m] square of A-scans.
+    Runs are cut at the layer's thickness (the 90th percentile of their lengths), so a needle
+    touching the layer from below keeps all but its top.
+    """
+    size = check_voxel_size(voxel_size)
+    if bright.ndim != 3 or bright.dtype != bool:
+        raise InvalidCloudError(
+            f"flat_layer_mask: expected a (U, V, W) bool mask, got {bright.dtype} {bright.shape}")
+    n_v = bright.shape[1]
+    any_bright = bright.any(axis=1)
+    first = np.where(any_bright, np.argmax(bright, axis=1), n_v)            # (U, W)
+    surface = ndimage.median_filter(first, footprint=_footprint(size, window, bright.shape),
+                                    mode="nearest")
+    on_layer = any_bright & (np.abs(first - surface) * size[1] <= tolerance)
+    v = np.arange(n_v)[None, :, None]
+    start = first[:, None, :]
+    run = np.logical_and.accumulate(bright | (v < start), axis=1) & (v >= start)
+    run &= on_layer[:, None, :]
+    if not on_layer.any():
+        return run
+    # a needle touching the layer extends the run; cut it at the layer's own thickness
+    thickness = np.percentile(run.sum(axis=1)[on_layer], _LAYER_RUN_PERCENTILE)
+    return run & (v < start + np.ceil(thickness))
+
+
+@dataclass(frozen=True)
+class _Component:
+    points: np.ndarray          # (K, 3) [m]
+    index: np.ndarray           # (K, 3) int voxel indices
+    centroid: np.ndarray
+    axis: np.ndarray
+    elongation: float
+
+    @property
+    def n_voxels(self) -> int:
+        return len(self.points)
+
+
+def _components(labels: np.ndarray, size: np.ndarray, min_voxels: int) -> list[_Component]:
+    """PCA of every labelled component with >= min_voxels voxels."""
+    counts = np.bincount(labels.ravel())
+    out = []
+    for k, sl in enumerate(ndimage.find_objects(labels), start=1):
+        if sl is None or counts[k] < min_voxels:
+            continue
+        idx = np.argwhere(labels[sl] == k) + np.array([s.start for s in sl])
+        p = idx * size
+        c = p.mean(axis=0)
+        evals, evecs = np.linalg.eigh(np.cov((p - c).T))
+        elong = math.sqrt(evals[2] / max(evals[1], 1e-30))
+        out.append(_Component(points=p, index=idx, centroid=c, axis=evecs[:, 2], elongation=elong))
+    return out
+
+
+def _tip_of(c: _Component, shape, size, share: float, border_voxels: float) -> TipDetection:
+    """Outermost points along the axis at both ends; the tip is the one farther from the border."""
+    s = (c.points - c.centroid) @ c.axis
+    slab = float(np.linalg.norm(size))                     # one voxel diagonal
+    ends = [_end(c, s, +1.0, slab), _end(c, -s, -1.0, slab)]
+    clear = [_clearance(e / size, shape) for e in ends]
+    i_tip = int(np.argmax(clear))
+    if clear[i_tip] < border_voxels:
+        raise NeedleNotFoundError(
+            f"ThresholdTipDetector: expected the needle to end inside the volume, got both ends "
+            f"within {border_voxels} voxels of the border (clearances {clear[0]:.1f}, "
+            f"{clear[1]:.1f} voxels): the needle crosses the volume")
+    tip, entry = ends[i_tip], ends[1 - i_tip]
+    axis = c.axis if i_tip == 0 else -c.axis
+    entry_clear = float(np.min(np.minimum(entry, (np.array(shape) - 1) * size - entry)))
+    return TipDetection(tip=tip, tip_voxel=tip / size, axis=axis, n_voxels=c.n_voxels,
+                        bscan_w=int(round(c.centroid[2] / size[2])), confidence=share,
+                        elongation=c.elongation, entry_clearance=max(entry_clear, 0.0))
+
+
+def _end(c: _Component, s: np.ndarray, sign: float, slab: float) -> np.ndarray:
+    """Centroid of the voxels within ``slab`` [m] of the extreme projection s.max(), moved
+    along the axis to that extreme: the outermost point of the needle at that end."""
+    top = s.max()
+    cap = c.points[s >= top - slab].mean(axis=0)
+    return cap + sign * (top - sign * ((cap - c.centroid) @ c.axis)) * c.axis
+
+
+def _clearance(index: np.ndarray, shape) -> float:
+    """Distance [voxels] of a (3,) float voxel index to the nearest volume face."""
+    return float(np.min(np.minimum(index, np.array(shape) - 1 - index)))
+
+
+def _footprint(size: np.ndarray, window: float, shape) -> np.ndarray:
+    """Sparse (<= _MEDIAN_TAPS per axis) square footprint of ``window`` [m] over (U, W)."""
+    axes = []
+    for d, n in ((size[0], shape[0]), (size[2], shape[2])):
+        half = min(int(round(window / (2 * d))), n - 1)
+        if half < 2:
+            raise InvalidCloudError(
+                f"layer_window: expected a window of >= 5 A-scans per lateral axis, got "
+                f"{2 * half + 1} ({window} m over {n} A-scans of {d} m); widen it or set "
+                f"remove_layers=False")
+        taps = np.unique(np.rint(np.linspace(-half, half, min(2 * half + 1, _MEDIAN_TAPS))))
+        mask = np.zeros(2 * half + 1, dtype=bool)
+        mask[taps.astype(int) + half] = True
+        axes.append(mask)
+    return np.outer(*axes)
+
+
+def check_volume(volume) -> np.ndarray:
+    """A (U, V, W) real-valued, finite volume with at least 2 voxels per axis."""
+    vol = np.asarray(volume)
+    if vol.ndim != 3 or min(vol.shape) < 2:
+        raise InvalidCloudError(
+            f"volume: expected a (U, V, W) array with >= 2 voxels per axis, got shape {vol.shape}")
+    if vol.dtype == bool or not (np.issubdtype(vol.dtype, np.integer)
+                                 or np.issubdtype(vol.dtype, np.floating)):
+        raise InvalidCloudError(f"volume: expected integer or float intensities, got {vol.dtype}")
+    if np.issubdtype(vol.dtype, np.floating) and not np.isfinite(vol).all():
+        raise InvalidCloudError("volume: expected finite intensities, got NaN/inf")
+    return vol
+
+
+def check_voxel_size(voxel_size) -> np.ndarray:
+    """(du, dv, dw) [m], finite and positive."""
+    size = np.asarray(voxel_size, dtype=np.float64)
+    if size.shape != (3,) or not np.isfinite(size).all() or not (size > 0).all():
+        raise InvalidCloudError(
+            f"voxel_size: expected three finite positive sizes [m], got {voxel_size!r}")
+    return size
+
+
+def _check_positive(obj, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if not (isinstance(value, numbers.Real) and not isinstance(value, bool)
+                and np.isfinite(value) and value > 0):
+            raise InvalidCloudError(f"{name}: expected a finite number > 0, got {value!r}")
