@@ -7,15 +7,17 @@ Its normals are the flat facet normals MuJoCo returns.
 ``EmbreeCaster`` does bulk volumes: the posed meshes (``model.mesh_vert``/``mesh_face`` placed
 by ``data.geom_xpos``/``geom_xmat``) go to open3d's ``RaycastingScene`` (Embree, float32),
 which only picks the triangle; the hit distance is recomputed on that triangle in float64
-(Moeller-Trumbore), so both engines agree to ~1e-12 m. Capsules and spheres are intersected
-analytically. Normals: ``"facet"`` (as MuJoCo) or ``"smooth"``: area-weighted vertex normals
-of the posed MuJoCo mesh interpolated with the barycentric coordinates (Phong), which removes
-the faceting of a tessellated lens (facets of the cornea cap tilt its normal by up to 1.4 deg;
-MuJoCo's own ``mesh_normal`` of these STL caps are not smooth normals and are not used).
+(Moeller-Trumbore), so both engines agree to ~1e-12 m. Capsules, spheres, cylinders (the
+needle of seed 001) and boxes are intersected analytically. Normals: ``"facet"`` (as MuJoCo)
+or ``"smooth"``: area-weighted vertex normals of the posed MuJoCo mesh interpolated with the
+barycentric coordinates (Phong), which removes the faceting of a tessellated lens (facets of
+the cornea cap tilt its normal by up to 1.4 deg; MuJoCo's own ``mesh_normal`` of these STL
+caps are not smooth normals and are not used).
 
 Both cast (N, 3) origins and unit directions in the world frame [m] and return distances (N,)
-with NaN for a miss. Geoms with alpha 0 are never hit (as in MuJoCo); the eye is static, so
-rays are cast with flg_static = 1.
+with NaN for a miss; ``cast_group`` takes one geom group or several (a calibration scene sees
+retina, instruments and fixtures). Geoms with alpha 0 are never hit (as in MuJoCo); the eye
+is static, so rays are cast with flg_static = 1.
 """
 
 from __future__ import annotations
@@ -30,7 +32,9 @@ from .oct_spec import OctError
 
 _NO_HIT = -1.0
 _CUTOFF = 10.0                        # [m] mj_multiRay ignores geoms further than this
-_PRIMITIVES = {mujoco.mjtGeom.mjGEOM_CAPSULE: "capsule", mujoco.mjtGeom.mjGEOM_SPHERE: "sphere"}
+_G = mujoco.mjtGeom
+_PRIMITIVES = {_G.mjGEOM_CAPSULE: "capsule", _G.mjGEOM_SPHERE: "sphere",
+               _G.mjGEOM_CYLINDER: "cylinder", _G.mjGEOM_BOX: "box"}
 
 
 def find_geom(model: mujoco.MjModel, name: str) -> int:
@@ -42,10 +46,10 @@ def find_geom(model: mujoco.MjModel, name: str) -> int:
     return ids[0]
 
 
-def group_mask(group: int) -> np.ndarray:
-    """mjvOption-style geomgroup mask (6,) uint8 selecting one group."""
+def group_mask(group) -> np.ndarray:
+    """mjvOption-style geomgroup mask (6,) uint8 selecting one group (int) or several."""
     mask = np.zeros(6, dtype=np.uint8)
-    mask[group] = 1
+    mask[np.atleast_1d(np.asarray(group, dtype=int))] = 1
     return mask
 
 
@@ -66,8 +70,9 @@ class MujocoCaster:
                 dist[i], nrm[i] = t, buf
         return dist, nrm
 
-    def cast_group(self, group: int, origins, dirs):
-        """Nearest hit in a geom group: distances (N,), geom ids (N,) (-1: none)."""
+    def cast_group(self, group, origins, dirs):
+        """Nearest hit in a geom group (int) or groups: distances (N,), geom ids (N,) (-1:
+        none)."""
         n = len(origins)
         dist, geom = np.empty(n), np.empty(n, dtype=np.int32)
         mask = group_mask(group)
@@ -142,7 +147,8 @@ class _MeshSet:
 
 
 class EmbreeCaster:
-    """Embree (open3d) for meshes with float64 refinement, analytic capsules and spheres.
+    """Embree (open3d) for meshes with float64 refinement, analytic capsules, spheres,
+    cylinders and boxes.
     Scenes are kept between casts and rebuilt when their geoms move; ``embree_caster`` keeps
     casters between calls."""
 
@@ -159,13 +165,16 @@ class EmbreeCaster:
         dist, nrm, _ = self._set(("geom", geom), [geom]).cast(origins - self.shift, dirs, normals)
         return dist, nrm
 
-    def cast_group(self, group: int, origins, dirs):
-        """Nearest hit in a geom group: distances (N,), geom ids (N,) (-1: none)."""
-        in_group = (self.model.geom_group == group) & (self.model.geom_rgba[:, 3] > 0)
+    def cast_group(self, group, origins, dirs):
+        """Nearest hit in a geom group (int) or groups: distances (N,), geom ids (N,) (-1:
+        none)."""
+        groups = tuple(sorted(set(np.atleast_1d(np.asarray(group, dtype=int)).tolist())))
+        in_group = np.isin(self.model.geom_group, groups) & (self.model.geom_rgba[:, 3] > 0)
         meshes = np.flatnonzero(in_group & self._mesh)
         dist, geom = np.full(len(origins), np.nan), np.full(len(origins), -1, dtype=np.int32)
         if len(meshes):
-            dist, _, geom = self._set(("group", group), meshes).cast(
+            key = ("group", groups[0] if len(groups) == 1 else groups)
+            dist, _, geom = self._set(key, meshes).cast(
                 origins - self.shift, dirs, "facet")
         prims = np.flatnonzero(in_group & ~self._mesh)
         if len(prims):
@@ -182,23 +191,23 @@ class EmbreeCaster:
         return self._sets[key][1]
 
     def _primitives(self, geoms, o, d):
-        """Nearest analytic hit among capsule/sphere geoms: distances (N,) (inf: none), geom
-        ids (N,). Only ray-geom pairs passing within the bounding sphere are solved."""
+        """Nearest analytic hit among capsule/sphere/cylinder/box geoms: distances (N,) (inf:
+        none), geom ids (N,). Only ray-geom pairs that may meet (``_candidates``) are solved."""
         for g in geoms:
             if int(self.model.geom_type[g]) not in _PRIMITIVES:
-                raise OctError(f"EmbreeCaster: expected mesh, capsule or sphere geoms, got type "
-                               f"{mujoco.mjtGeom(self.model.geom_type[g]).name} for geom "
-                               f"{self.model.geom(g).name!r}; use engine='mujoco'")
-        capsule = self.model.geom_type[geoms] == mujoco.mjtGeom.mjGEOM_CAPSULE
-        c, radius = self.data.geom_xpos[geoms] - self.shift, self.model.geom_size[geoms, 0]
-        half = np.where(capsule, self.model.geom_size[geoms, 1], 0.0)[:, None] * \
-            self.data.geom_xmat[geoms].reshape(-1, 3, 3)[:, :, 2]
-        along = d @ c.T - np.einsum("ij,ij->i", o, d)[:, None]                 # (N, C)
-        off2 = (c * c).sum(1) - 2 * o @ c.T + (o * o).sum(1)[:, None] - along ** 2
-        reach = radius + np.linalg.norm(half, axis=1)
-        i, k = np.nonzero(off2 <= reach ** 2 + 1e-12)
-        t = np.nan_to_num(ray_capsule(o[i], d[i], c[k] - half[k], c[k] + half[k], radius[k]),
-                          nan=np.inf)
+                raise OctError(f"EmbreeCaster: expected mesh, capsule, sphere, cylinder or box "
+                               f"geoms, got type {mujoco.mjtGeom(self.model.geom_type[g]).name} "
+                               f"for geom {self.model.geom(g).name!r}; use engine='mujoco'")
+        types, size = self.model.geom_type[geoms], self.model.geom_size[geoms]
+        c = self.data.geom_xpos[geoms] - self.shift
+        R = self.data.geom_xmat[geoms].reshape(-1, 3, 3)
+        i, k = _candidates(types, size, c, R, o, d)
+        t = np.full(len(i), np.nan)
+        for kind in np.unique(types[k]):
+            sel = types[k] == kind
+            t[sel] = _primitive_hit(int(kind), o[i[sel]], d[i[sel]], c[k[sel]], R[k[sel]],
+                                    size[k[sel]])
+        t = np.nan_to_num(t, nan=np.inf)
         best = np.full(len(o), np.inf)
         np.minimum.at(best, i, t)
         geom = np.full(len(o), -1, dtype=np.int32)
@@ -221,6 +230,75 @@ def embree_caster(model: mujoco.MjModel, data: mujoco.MjData) -> EmbreeCaster:
     while len(_CASTERS) > _KEEP:
         _CASTERS.popitem(last=False)
     return caster
+
+
+def _candidates(types, size, c, R, o, d) -> tuple[np.ndarray, np.ndarray]:
+    """Ray-geom pairs (i, k) (M,) each that may meet: the ray passes within the bounding
+    sphere of geom k and, for capsules and cylinders (a long thin needle shaft), within the
+    radius of its axis line. Rays (N, 3); geoms: types, sizes (C, 3), centres (C, 3), R."""
+    along = d @ c.T - np.einsum("ij,ij->i", o, d)[:, None]                 # (N, C)
+    off2 = (c * c).sum(1) - 2 * o @ c.T + (o * o).sum(1)[:, None] - along ** 2
+    reach = np.where(types == _G.mjGEOM_BOX, np.linalg.norm(size, axis=1),
+                     size[:, 0] + np.where(types == _G.mjGEOM_SPHERE, 0.0, size[:, 1]))
+    i, k = np.nonzero(off2 <= reach ** 2 + 1e-12)
+    axial_geom = (types == _G.mjGEOM_CAPSULE) | (types == _G.mjGEOM_CYLINDER)    # (C,)
+    axial = np.flatnonzero(axial_geom[k])
+    n = _cross(d[i[axial]], R[k[axial], :, 2])                  # normal of ray and axis
+    norm = np.linalg.norm(n, axis=1)
+    gap = np.abs(_dot(c[k[axial]] - o[i[axial]], n))             # line distance * norm
+    far = (norm > 1e-9) & (gap > (size[k[axial], 0] * (1 + 1e-9) + 1e-12) * norm)
+    keep = np.ones(len(i), dtype=bool)
+    keep[axial[far]] = False
+    return i[keep], k[keep]
+
+
+def _primitive_hit(kind: int, o, d, c, R, size) -> np.ndarray:
+    """Entry distances (K,) (NaN: miss) of rays (K, 3) into K geoms of one type, centred at c
+    (K, 3) with orientations R (K, 3, 3) and MuJoCo sizes (K, 3) [m]."""
+    if kind == _G.mjGEOM_BOX:
+        return ray_box(o, d, c, R, size)
+    half = (0.0 if kind == _G.mjGEOM_SPHERE else size[:, 1:2]) * R[:, :, 2]
+    hit = ray_cylinder if kind == _G.mjGEOM_CYLINDER else ray_capsule
+    return hit(o, d, c - half, c + half, size[:, 0])
+
+
+def ray_cylinder(o: np.ndarray, d: np.ndarray, a, b, r) -> np.ndarray:
+    """Entry distance (N,) of rays o + t d (N, 3) (unit d, origins outside) into capped
+    cylinders of axis a -> b ((3,) or (N, 3)) and radius r (scalar or (N,)) [m]; NaN for a
+    miss. The side of the infinite cylinder if it is entered between the caps, else the cap on
+    the near side (the one at a when the ray runs along a -> b) if hit inside its disc."""
+    ba, oa = b - a, o - a
+    baba, bard, baoa = _dot(ba, ba), _dot(d, ba), _dot(oa, ba)
+    A = baba - bard ** 2
+    B = baba * _dot(d, oa) - baoa * bard
+    C = baba * _dot(oa, oa) - baoa ** 2 - r * r * baba
+    h = B * B - A * C
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ts = (-B - np.sqrt(h)) / A
+        y = baoa + ts * bard
+        side = (h >= 0) & (A > 1e-30 * baba) & (y > 0) & (y < baba)
+        cap_b = bard < 0
+        tc = (np.where(cap_b, baba, 0.0) - baoa) / bard
+        rim = oa + tc[:, None] * d - np.where(cap_b[:, None], ba, 0.0)
+        in_disc = (_dot(rim, rim) <= r * r) & (h >= 0)
+        t = np.where(side, ts, np.where(in_disc, tc, np.nan))
+    t[~(t >= 0)] = np.nan
+    return t
+
+
+def ray_box(o: np.ndarray, d: np.ndarray, c, R, half) -> np.ndarray:
+    """Entry distance (N,) of rays o + t d (N, 3) (unit d, origins outside) into boxes centred
+    at c ((3,) or (N, 3)), axes the columns of R ((3, 3) or (N, 3, 3)), half sizes half ((3,)
+    or (N, 3)) [m]; NaN for a miss (slab method in the box frame)."""
+    R = np.broadcast_to(R, (len(o), 3, 3))
+    lo = np.einsum("nji,nj->ni", R, o - c)                      # R^T (o - c)
+    ld = np.einsum("nji,nj->ni", R, d)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = (-half - lo) / ld, (half - lo) / ld
+        near = np.nanmax(np.minimum(t1, t2), axis=1)
+        far = np.nanmin(np.maximum(t1, t2), axis=1)
+    t = np.where((near <= far) & (near >= 0), near, np.nan)
+    return t
 
 
 def ray_capsule(o: np.ndarray, d: np.ndarray, a, b, r) -> np.ndarray:

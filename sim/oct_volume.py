@@ -55,11 +55,12 @@ def tissue_db(depth: np.ndarray) -> np.ndarray:
     return db
 
 
-def profiles(n_depth: int, pixel_opl: float) -> np.ndarray:
-    """(3, n_depth) levels below the surface pixel for KIND_EMPTY, _TISSUE, _METAL."""
+def profiles(n_depth: int, pixel_opl: float, n_tissue: float = N_RETINA) -> np.ndarray:
+    """(3, n_depth) levels below the surface pixel for KIND_EMPTY, _TISSUE, _METAL; tissue
+    depth is OPL / n_tissue."""
     opl = np.arange(n_depth) * pixel_opl
     metal = np.where(opl < METAL_BAND, METAL_DB, -np.inf)
-    return np.stack([np.zeros(n_depth, dtype=np.uint16), level_of(tissue_db(opl / N_RETINA)),
+    return np.stack([np.zeros(n_depth, dtype=np.uint16), level_of(tissue_db(opl / n_tissue)),
                      level_of(metal)])
 
 
@@ -83,31 +84,58 @@ def noise_table(snr_db: float, looks: float) -> np.ndarray:
 
 
 def fill(surface_px: np.ndarray, kind: np.ndarray, n_depth: int, pixel_opl: float,
-         snr_db: float, looks: float, rng: np.random.Generator) -> np.ndarray:
+         snr_db: float, looks: float, rng: np.random.Generator,
+         n_tissue: float = N_RETINA) -> np.ndarray:
     """The (U, n_depth, W) uint8 volume.
 
     surface_px: (U, W) int, depth pixel of the first surface (outside [0, n_depth): empty
-    A-scan); kind: (U, W) KIND_*; pixel_opl: OPL of one pixel [m].
+    A-scan); kind: (U, W) KIND_*; pixel_opl: OPL of one pixel [m]; n_tissue: group index that
+    turns OPL below a tissue surface into physical depth for the layers.
     """
     U, W = surface_px.shape
     inside = (surface_px >= 0) & (surface_px < n_depth)
     kind = np.where(inside, kind, KIND_EMPTY)
     k0 = np.where(inside, surface_px, 0)
-    # profile k starts at 2 n k + n: a window starting n - k0 earlier is background above k0
-    ext = np.zeros((3, 2 * n_depth), dtype=np.uint16)
-    ext[:, n_depth:] = profiles(n_depth, pixel_opl) << 8
-    windows = sliding_window_view(ext.ravel(), n_depth)
-    start = kind * 2 * n_depth + n_depth - k0
-    table = noise_table(float(snr_db), float(looks)).ravel()
+    prof = profiles(n_depth, pixel_opl, n_tissue)
+    lengths = [int(np.flatnonzero(p)[-1]) + 1 if p.any() else 0 for p in prof]
+    table = noise_table(float(snr_db), float(looks))
     out = np.empty((U, n_depth, W), dtype=np.uint8)
-    idx = np.empty((_CHUNK, W, n_depth), dtype=np.uint16)
+    floor = _pair_table(float(snr_db), float(looks))
+    pad = n_depth + max(lengths) + 1              # a stretch may run past the window bottom
+    pad += pad % 2                                # rows of whole byte pairs
+    noise, values = np.zeros((_CHUNK * W, pad), np.uint8), np.empty((_CHUNK * W, pad), np.uint8)
     for u0 in range(0, U, _CHUNK):
-        rows = start[u0:u0 + _CHUNK]
-        block = idx[:len(rows)]
-        np.take(windows, rows, axis=0, out=block)
-        block |= _random_bytes(rng, block.shape)
-        np.take(table, block.transpose(0, 2, 1), out=out[u0:u0 + len(rows)])
+        u1 = min(U, u0 + _CHUNK)
+        A = (u1 - u0) * W
+        noise[:A, :n_depth] = _random_bytes(rng, (u1 - u0, W, n_depth)).reshape(A, n_depth)
+        # level 0 (no signal) everywhere, two voxels per lookup; then the reflecting stretch
+        np.take(floor, noise[:A].view(np.uint16), out=values[:A].view(np.uint16))
+        for k in (KIND_TISSUE, KIND_METAL):            # under each surface
+            ascans = np.flatnonzero(kind[u0:u1].ravel() == k)
+            if len(ascans) and lengths[k]:
+                _reflections(values[:A], noise[:A], prof[k, :lengths[k]], table, ascans,
+                             k0[u0:u1].ravel()[ascans])
+        out[u0:u1] = values[:A, :n_depth].reshape(u1 - u0, W, n_depth).transpose(0, 2, 1)
     return out
+
+
+@lru_cache(maxsize=8)
+def _pair_table(snr_db: float, looks: float) -> np.ndarray:
+    """(65536,) uint16: level-0 values of two noise bytes at once (native byte order)."""
+    level0 = noise_table(snr_db, looks)[0]
+    pairs = np.arange(65536, dtype=np.uint16).view(np.uint8).reshape(-1, 2)
+    table = level0[pairs].copy().view(np.uint16).ravel()
+    table.setflags(write=False)
+    return table
+
+
+def _reflections(values, noise, levels, table, ascans, k0) -> None:
+    """Overwrite, in place, rows ``ascans`` (K,) of values (A, n_depth + pad) uint8 from their
+    surface pixels k0 (K,) on with ``levels`` (L,) and the noise bytes of the same voxels."""
+    L = len(levels)
+    windows = sliding_window_view(noise, L, axis=1)[ascans, k0]           # (K, L)
+    shown = table.ravel()[(levels.astype(np.intp) << 8) | windows]
+    sliding_window_view(values, L, axis=1, writeable=True)[ascans, k0] = shown
 
 
 def _random_bytes(rng: np.random.Generator, shape) -> np.ndarray:
