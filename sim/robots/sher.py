@@ -13,7 +13,8 @@ from .base import ASSETS, Composition, Encoder, Rig, RobotSpec, compose
 
 STAGE_ENCODER_RESOLUTION = 1e-6       # [m], absolute encoders on the stages (seed 001, II-A)
 STAGE_ENCODER_NOISE = 0.1e-6          # [m] std before quantisation (chosen)
-ROTARY_ENCODER_RESOLUTION = 2 * np.pi / 2 ** 17   # [rad] (chosen)
+# [rad] (chosen): 2^20 counts per turn, 0.5 µm at the needle tip 90 mm from the tilt axis
+ROTARY_ENCODER_RESOLUTION = 2 * np.pi / 2 ** 20
 
 _STAGE = Encoder(STAGE_ENCODER_RESOLUTION, STAGE_ENCODER_NOISE)
 _ROTARY = Encoder(ROTARY_ENCODER_RESOLUTION, 0.0)
