@@ -30,6 +30,7 @@ import mujoco
 import numpy as np
 from dm_control import mjcf
 
+from .frames import apply as _apply, quat_wxyz as _quat
 from .calib_board import TargetBoardSpec, board_mesh, hole_centres
 from .calib_retina import RPE_DEPTH, RetinaPatchSpec, patch_mesh
 from .errors import UnknownNameError
@@ -270,13 +271,3 @@ def _retina_geoms(model: mujoco.MjModel, target: str) -> tuple[int | None, int |
     if target != "retina":
         return None, None
     return model.geom("retina_patch/ilm").id, model.geom("retina_patch/rpe").id
-
-
-def _apply(T: np.ndarray, p: np.ndarray) -> np.ndarray:
-    return np.asarray(p) @ T[:3, :3].T + T[:3, 3]
-
-
-def _quat(R: np.ndarray) -> np.ndarray:
-    q = np.empty(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).flatten())
-    return q

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .frames import apply as _apply
 from .calib_render import CalibCScan
 from .calib_scene import CalibScene
 from .oct_spec import OctError
@@ -107,7 +108,3 @@ def _beam_direction(scene: CalibScene, cscan: CalibCScan, point: np.ndarray) -> 
     if not np.isfinite(fu):
         return -scene.scanner.T_world_scanner[:3, 2]
     return truth.direction[int(round(fu)), int(round(fw))]
-
-
-def _apply(T: np.ndarray, p: np.ndarray) -> np.ndarray:
-    return np.asarray(p) @ T[:3, :3].T + T[:3, 3]

@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 from dm_control import mjcf
 
+from .frames import apply as _apply, quat_wxyz as _quat
 from .eye import EyeSpec
 from .eye_model import EyeTruth, eye_mjcf, eye_truth
 from .robots import robot_spec
@@ -104,13 +105,3 @@ def _base_pose(rspec, instrument, spec: EyeSpec, T_world_eye, rcm) -> np.ndarray
 def _world_truth(t: EyeTruth, T: np.ndarray) -> EyeTruth:
     return EyeTruth(_apply(T, t.fovea), _apply(T, t.onh), _apply(T, t.fiducials),
                     _apply(T, t.sphere_center), t.radius)
-
-
-def _apply(T: np.ndarray, p: np.ndarray) -> np.ndarray:
-    return np.asarray(p) @ T[:3, :3].T + T[:3, 3]
-
-
-def _quat(R: np.ndarray) -> np.ndarray:
-    q = np.empty(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).flatten())
-    return q

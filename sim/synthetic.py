@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .frames import apply as _apply
 from .eye import EyeSpec
 from .fanscan import PIVOT_DISTANCE, display_from_eye, eye_from_display_grid
 
@@ -84,10 +85,6 @@ def make_pair(spec: EyeSpec, rng: np.random.Generator,
     c_world = T_world_eye[:3, 3]
     truth = PairTruth(T_world_eye, fid_oct, fid_world, lm_oct, lm_world, c_world, spec.radius)
     return SyntheticPair(source, target, truth)
-
-
-def _apply(T: np.ndarray, p: np.ndarray) -> np.ndarray:
-    return p @ T[:3, :3].T + T[:3, 3]
 
 
 def _annotate(points: np.ndarray, rng: np.random.Generator, sigma: float) -> np.ndarray:
