@@ -1,0 +1,220 @@
+"""The E-step of nonrigid CPD (Myronenko & Song 2010, Fig. 4) for large target clouds.
+
+For GMM centroids t_m (M, 3) and data x_n (N, 3) it returns, per centroid, the sums
+p1 = sum_n P_mn, s1 = sum_n P_mn (x_n - t_m), s2 = sum_n P_mn |x_n - t_m|^2 with
+P_mn = K_mn / (sum_m K_mn + c), K_mn = exp(-|x_n - t_m|^2 / (2 sigma^2)) and pycpd's outlier
+term c = (2 pi sigma^2)^(3/2) w / (1 - w) M / N, without the M x N matrix:
+
+- the target is split once into tiles of <= _TILE_POINTS points; a tile meets only the
+  centroids that can hold more than _TRUNCATION of the largest responsibility of one of its
+  points (a bound from ball distances): all of them while sigma is large, a few dozen later;
+- K of a tile is exp2 of a float32 product of [1, u, |u|^2] (u = (x - o) / rho about the
+  tile's centre o, radius rho) with per-centroid coefficients, so float32 keeps ~1e-7 relative
+  accuracy on the kernel; tile sums go back to the origin and are accumulated in float64;
+- groups of tiles run as stacked matrix products of about _BLOCK_ENTRIES entries (cache
+  sized) with OpenBLAS held to one thread: its thread pool makes these small products 2-10
+  times slower, the more so when other jobs hold a core (``single_threaded_blas``);
+- kernel rows whose float32 sum underflows (a target point >~ 9 sigma from every centroid)
+  are recomputed in float64 relative to their largest entry, so every target point keeps its
+  full weight, as in exact arithmetic.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+_TRUNCATION = 1e-5         # responsibilities below this share of a row's largest are dropped
+_TILE_POINTS = 256         # target points per tile (split at the median: 129-256)
+_TILE_BATCH = 64           # tiles whose candidates are found together (bounds memory)
+_BLOCK_ENTRIES = 1 << 18   # float32 kernel entries per stacked product (fits a 2 MB cache)
+_EXPONENT_FLOOR = -100.0   # log2 floor of the kernel: keeps float32 products normal
+_TINY_SUM = 1e-18          # float32 kernel row sums below this are recomputed in float64
+
+
+@dataclass(frozen=True)
+class Moments:
+    """E-step sums per centroid m about its position t_m: p1 (M,), s1 (M, 3) [m], s2 (M,) [m^2]
+    as in the module docstring; pairs: centroid-target pairs evaluated."""
+
+    p1: np.ndarray
+    s1: np.ndarray
+    s2: np.ndarray
+    pairs: int
+
+
+@dataclass(frozen=True)
+class Tiles:
+    """The target split into T tiles of at most n points: centres (T, 3) o and radii (T,) rho
+    [m] of balls holding them; basis (T, n, 5) float32 rows b = [1, u, |u|^2],
+    u = (x - o) / rho (zero rows pad short tiles), and its (T, 5, n) transpose basis_t;
+    shift (T, 5, 5) A with [1, x, |x|^2] = A b."""
+
+    centres: np.ndarray
+    radii: np.ndarray
+    basis: np.ndarray
+    basis_t: np.ndarray
+    shift: np.ndarray
+
+
+def make_tiles(X: np.ndarray) -> Tiles:
+    """Split (N, 3) X [m] into the leaves of a balanced k-d tree (median splits of the widest
+    axis) of <= _TILE_POINTS points, in depth-first order (neighbouring tiles adjacent)."""
+    tree = cKDTree(X, leafsize=_TILE_POINTS, balanced_tree=True, compact_nodes=True)
+    parts, stack = [], [tree.tree]
+    while stack:
+        node = stack.pop()
+        if node.split_dim == -1:
+            parts.append(tree.indices[node.start_idx:node.end_idx])
+        else:
+            stack += [node.greater, node.lesser]
+    sizes = np.array([len(p) for p in parts])
+    tile, starts = np.repeat(np.arange(len(parts)), sizes), np.cumsum(sizes) - sizes
+    P = X[np.concatenate(parts)]
+    o = (np.minimum.reduceat(P, starts) + np.maximum.reduceat(P, starts)) / 2
+    rho = np.sqrt(np.maximum.reduceat(np.sum((P - o[tile]) ** 2, axis=1), starts))
+    r = np.maximum(rho, np.finfo(float).tiny)
+    u = (P - o[tile]) / r[tile, None]                # O(1) entries: no float32 subnormals
+    basis = np.zeros((len(parts), sizes.max(), 5), np.float32)
+    basis[tile, np.arange(len(P)) - starts[tile]] = np.column_stack(
+        [np.ones(len(u)), u, np.sum(u * u, axis=1)])
+    shift = np.zeros((len(o), 5, 5))
+    shift[:, 0, 0], shift[:, 1:4, 0], shift[:, 4, 0] = 1.0, o, np.sum(o * o, axis=1)
+    shift[:, [1, 2, 3], [1, 2, 3]] = r[:, None]
+    shift[:, 4, 1:4], shift[:, 4, 4] = 2 * r[:, None] * o, r * r
+    return Tiles(o, rho, basis, np.ascontiguousarray(basis.transpose(0, 2, 1)), shift)
+
+
+def expectation(T: np.ndarray, tiles: Tiles, sigma2: float, w: float,
+                n_target: int) -> Moments:
+    """E-step sums for (M, 3) centroids T [m] over the tiled target (module docstring)."""
+    M = len(T)
+    c = (2 * np.pi * sigma2) ** 1.5 * w / (1 - w) * M / n_target
+    f = -np.log2(np.e) / (2 * sigma2)               # exp(-d^2 / (2 sigma^2)) = exp2(f d^2)
+    g = np.zeros((5, M + 1))                         # exponent f |x - t|^2 = g_t . [1, x, |x|^2]
+    g[:, :M] = np.vstack([f * np.sum(T * T, axis=1), -2 * f * T.T, np.full(M, f)])
+    g[0, M] = _EXPONENT_FLOOR                        # column M: padding, 2^-100 per entry
+    acc, pairs = np.zeros((5, M + 1)), 0             # sum_n P_mn [1, x_n, |x_n|^2]
+    for first in range(0, len(tiles.radii), _TILE_BATCH):
+        batch = slice(first, first + _TILE_BATCH)
+        idx, far = _candidates(T, tiles, batch, sigma2)
+        width = np.sum(idx < M, axis=1)
+        floor = f * (far + tiles.radii[batch]) ** 2 < _EXPONENT_FLOOR
+        for k in _groups(width, tiles.basis.shape[1]):
+            m, t = int(width[k].max()), slice(first + k.start, first + k.stop)
+            full = m == M and width[k].min() == M
+            G = g[:, :M] if full else g[:, idx[k, :m]].transpose(1, 0, 2)
+            coef = (tiles.shift[t].transpose(0, 2, 1) @ G).astype(np.float32)
+            exact = (T, idx[k, :m], tiles.centres[t], tiles.radii[t], sigma2, c)
+            sums = tiles.shift[t] @ _tile_sums(coef, tiles.basis[t], tiles.basis_t[t],
+                                               bool(floor[k].any()), exact)
+            if full:
+                acc[:, :M] += sums.sum(axis=0)
+            else:
+                for row in range(5):
+                    acc[row] += np.bincount(idx[k, :m].ravel(), sums[:, row].ravel(),
+                                            minlength=M + 1)
+        pairs += int(width.sum()) * tiles.basis.shape[1]
+    p1, px = acc[0, :M], acc[1:4, :M].T
+    s2 = acc[4, :M] - 2 * np.sum(T * px, axis=1) + p1 * np.sum(T * T, axis=1)
+    return Moments(p1, px - p1[:, None] * T, s2, pairs)
+
+
+def _candidates(T: np.ndarray, tiles: Tiles, batch: slice, sigma2: float):
+    """(B, W) indices of the centroids that can matter to each tile of the batch, padded with
+    len(T), and a bound of their distance to the tile's centre o [m]: each t with
+    |x - t|^2 <= d_0(x)^2 + 2 sigma^2 ln(1/_TRUNCATION) for a point x of the ball (o, rho),
+    d_0 its nearest centroid, lies within
+    reach = rho + sqrt((min_m |t_m - o| + rho)^2 + 2 sigma^2 ln(1/_TRUNCATION)) of o."""
+    o, rho = tiles.centres[batch], tiles.radii[batch]
+    oo = np.sum(o * o, axis=1)
+    e = np.column_stack([o, np.ones(len(o))]) @ np.vstack([-2 * T.T, np.sum(T * T, axis=1)])
+    near = np.sqrt(np.maximum(e.min(axis=1) + oo, 0.0))        # e = |t - o|^2 - |o|^2
+    reach = rho + np.sqrt((near + rho) ** 2 + 2 * sigma2 * np.log(1 / _TRUNCATION))
+    keep = e <= (reach ** 2 - oo)[:, None]
+    counts = keep.sum(axis=1)
+    far = np.minimum(reach, np.sqrt(np.maximum(e.max(axis=1) + oo, 0.0)))
+    if counts.min() == len(T):
+        return np.broadcast_to(np.arange(len(T)), keep.shape), far
+    tile, src = np.nonzero(keep)
+    idx = np.full((len(o), counts.max()), len(T))
+    idx[tile, np.arange(len(tile)) - (np.cumsum(counts) - counts)[tile]] = src
+    return idx, far
+
+
+def _groups(width: np.ndarray, n: int):
+    """Slices of consecutive tiles whose (n x widest) kernel blocks together hold about
+    _BLOCK_ENTRIES entries."""
+    start, widest = 0, 0
+    for j, w in enumerate(width):
+        if j > start and (j - start + 1) * n * max(widest, w) > _BLOCK_ENTRIES:
+            yield slice(start, j)
+            start, widest = j, 0
+        widest = max(widest, w)
+    yield slice(start, len(width))
+
+
+def _tile_sums(coef, basis, basis_t, floor: bool, exact) -> np.ndarray:
+    """(B, 5, m) float32 sum_n P_nm b_n over B tiles, K = exp2(basis @ coef) (B, n, m);
+    floor: clamp exponents that would give (very slow) float32 subnormals;
+    exact = (T, idx, o, rho, sigma2, c) to recompute underflowing rows."""
+    K = basis @ coef
+    if floor:
+        np.maximum(K, _EXPONENT_FLOOR, out=K)
+    np.exp2(K, out=K)
+    den = K @ np.ones(K.shape[2], np.float32)
+    q = 1 / (den + np.float32(exact[5]))
+    if den.min() < _TINY_SUM:
+        T, idx, o, rho, sigma2, c = exact
+        for j, i in zip(*np.nonzero(den < _TINY_SUM)):
+            x = o[j] + basis[j, i, 1:4].astype(np.float64) * rho[j]
+            K[j, i], q[j, i] = _stable_row(T, idx[j], x, sigma2, c)
+    return (basis_t * q[:, None, :]) @ K
+
+
+def _stable_row(T: np.ndarray, src: np.ndarray, x: np.ndarray, sigma2: float, c: float):
+    """Kernel row of a target point x to the centroids T[src] (index len(T): padding, kernel 0)
+    in float64, scaled by its largest entry, and 1 / (sum + c) in that scale."""
+    real = src < len(T)
+    e = np.full(len(src), -np.inf)
+    e[real] = -np.sum((T[src[real]] - x) ** 2, axis=1) / (2 * sigma2)
+    K = np.exp(e - e.max())
+    with np.errstate(over="ignore"):
+        q = 1.0 / (K.sum() + c * np.exp(-e.max()))
+    return K.astype(np.float32), np.float32(q)
+
+
+@contextmanager
+def single_threaded_blas():
+    """Hold every loaded OpenBLAS to one thread for the calling thread (restored after), via
+    its openblas_set_num_threads_local (OpenBLAS >= 0.3.27); a no-op where there is none."""
+    setters = _openblas_local_setters()
+    previous = [setter(1) for setter in setters]
+    try:
+        yield
+    finally:
+        for setter, n in zip(setters, previous):
+            setter(n)
+
+
+@functools.lru_cache(maxsize=1)
+def _openblas_local_setters() -> tuple:
+    """openblas_set_num_threads_local of each OpenBLAS mapped into this process (Linux)."""
+    try:
+        with open("/proc/self/maps") as maps:
+            paths = sorted({line.split()[-1] for line in maps
+                            if "openblas" in line.lower() and ".so" in line})
+    except OSError:
+        return ()
+    setters = []
+    for path in paths:
+        setter = getattr(ctypes.CDLL(path), "openblas_set_num_threads_local", None)
+        if setter is not None:
+            setter.argtypes, setter.restype = [ctypes.c_int], ctypes.c_int
+            setters.append(setter)
+    return tuple(setters)

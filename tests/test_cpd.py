@@ -1,0 +1,186 @@
+"""octreg.cpd: nonrigid CPD against pycpd, closed-form cases, displacement transfer, voxel
+downsampling and every error path."""
+
+import numpy as np
+import pytest
+
+import octreg._cpd_estep as estep
+from octreg.cpd import cpd_nonrigid, transfer_displacements, voxel_downsample
+from octreg.errors import DegenerateFitError, InvalidCloudError, OctregError, TooFewPointsError
+
+R_EYE, R_OCT = 9.356e-3, 20.6e-3      # iiOCT sphere; the flattened OCT before CC (seed 000)
+
+
+def _grid(half: float, step: float) -> np.ndarray:
+    g = np.arange(-half, half + step / 2, step)
+    return np.stack(np.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2)
+
+
+def _cap(xy: np.ndarray, radius: float) -> np.ndarray:
+    """Points of a bowl opening toward +z, lowest point (the fovea) at (0, 0, -R_EYE) [m]."""
+    sag = radius - np.sqrt(radius ** 2 - np.sum(xy ** 2, axis=1))
+    return np.column_stack([xy, sag - R_EYE])
+
+
+@pytest.fixture(scope="module")
+def clouds():
+    """(source, target): a 300 µm-spaced flattened OCT cap and a 100 µm iiOCT cap, 4 x 4 mm."""
+    rng = np.random.default_rng(7)
+    tgt = _cap(_grid(2e-3, 100e-6), R_EYE) + rng.normal(scale=10e-6, size=(1681, 3))
+    src = _cap(_grid(2e-3, 300e-6), R_OCT) + [60e-6, -40e-6, 25e-6]
+    return src, tgt
+
+
+def _pycpd(src, tgt, alpha, beta, w=0.0, max_iterations=100, tolerance=1e-9):
+    pycpd = pytest.importorskip("pycpd", reason="pycpd is the reference implementation "
+                                                "(pip install pycpd; test extra)")
+    reg = pycpd.DeformableRegistration(X=tgt, Y=src, alpha=alpha, beta=beta, w=w,
+                                       max_iterations=max_iterations, tolerance=tolerance)
+    transformed, _ = reg.register()
+    return transformed, reg.iteration
+
+
+@pytest.mark.parametrize("alpha, beta, w", [
+    (300.0, 2e-3, 0.0),     # seed 000's best alpha = 0.0003 mm^-2 -> 300 m^-2, beta = 2 mm
+    (2e6, 2e-3, 0.1),       # alpha = 2 mm^-2 (Fig. 8a), with outliers
+    (50.0, 1e-3, 0.0),      # alpha = 0.00005 mm^-2 (Fig. 8c)
+    (300.0, 0.25e-3, 0.0),  # a narrow coherence kernel (G of full rank)
+])
+def test_agrees_with_pycpd_within_1um(clouds, alpha, beta, w):
+    src, tgt = clouds
+    expected, iterations = _pycpd(src, tgt, alpha, beta, w)
+    result = cpd_nonrigid(src, tgt, alpha, beta, w=w)
+    assert result.iterations == iterations
+    assert np.abs(result.transformed - expected).max() < 1e-6
+    assert np.allclose(result.transformed, src + result.displacement, rtol=0, atol=1e-15)
+
+
+def test_agrees_with_pycpd_with_target_points_far_from_every_source(clouds, monkeypatch):
+    """Target points ~25 sigma from every source point: their float32 kernel sums underflow and
+    are recomputed in float64, keeping their weight as pycpd's float64 kernel does."""
+    src, tgt = clouds
+    far = tgt[[0, 40, 800, 1680]] + [0.0, 0.0, 2e-3]
+    calls = []
+    stable_row = estep._stable_row
+    monkeypatch.setattr(estep, "_stable_row", lambda *a: calls.append(1) or stable_row(*a))
+    target = np.vstack([tgt, far])
+    expected, iterations = _pycpd(src, target, 300.0, 2e-3, max_iterations=40)
+    result = cpd_nonrigid(src, target, 300.0, 2e-3, max_iterations=40)
+    assert calls, "the float64 path for far target points was not exercised"
+    assert result.iterations == iterations
+    assert np.abs(result.transformed - expected).max() < 1e-6
+
+
+def test_identical_regular_clouds_give_zero_displacement():
+    """On a noise-free grid sigma^2 collapses to an exact fit; (with noise, CPD's weak
+    regularisation lets points drift by up to ~0.2 mm on identical clouds, pycpd alike)."""
+    grid = _cap(_grid(2e-3, 200e-6), R_EYE)
+    result = cpd_nonrigid(grid, grid, 300.0, 2e-3)
+    assert result.converged and result.sigma2 < 1e-18
+    assert np.abs(result.displacement).max() < 1e-9
+
+
+def test_pure_translation_is_recovered_with_a_wide_kernel(clouds):
+    _, tgt = clouds
+    shift = np.array([150e-6, -80e-6, 60e-6])
+    result = cpd_nonrigid(tgt + shift, tgt, alpha=1.0, beta=1.0, tolerance=0.0,
+                          max_iterations=200)
+    assert np.abs(result.transformed - tgt).max() < 0.01e-6
+    assert np.abs(result.displacement + shift).max() < 0.01e-6
+
+
+def test_same_input_gives_the_same_result_bit_for_bit(clouds):
+    src, tgt = clouds
+    a, b = (cpd_nonrigid(src, tgt, 300.0, 2e-3) for _ in range(2))
+    assert np.array_equal(a.transformed, b.transformed) and a.sigma2 == b.sigma2
+
+
+def test_transfer_is_exact_for_a_constant_field():
+    rng = np.random.default_rng(3)
+    sparse = rng.uniform(-5e-3, 5e-3, size=(50, 3))
+    dense = rng.uniform(-5e-3, 5e-3, size=(400, 3))
+    shift = np.array([12e-6, -7e-6, 30e-6])
+    moved = transfer_displacements(dense, sparse, np.tile(shift, (50, 1)))
+    assert np.abs(moved - dense - shift).max() < 1e-18
+
+
+def test_transfer_weights_by_inverse_distance():
+    sparse = np.array([[0.0, 0, 0], [1e-3, 0, 0], [0, 5e-3, 0]])
+    disp = np.array([[1e-6, 0, 0], [0, 2e-6, 0], [0, 0, 9e-6]])
+    dense = np.array([[0.25e-3, 0, 0], [1e-3, 0, 0]])
+    moved = transfer_displacements(dense, sparse, disp, k=2)
+    # distances 0.25 and 0.75 mm: weights 4 and 4/3, i.e. 3/4 and 1/4
+    assert np.allclose(moved[0] - dense[0], [0.75e-6, 0.5e-6, 0], rtol=0, atol=1e-18)
+    assert np.array_equal(moved[1] - dense[1], disp[1])      # on a sparse point: its own
+
+
+def test_transfer_uses_four_neighbours_by_default():
+    sparse = np.array([[0.0, 0, 0], [1e-3, 0, 0], [0, 1e-3, 0], [1e-3, 1e-3, 0],
+                       [10e-3, 10e-3, 0]])
+    disp = np.array([[1e-6, 0, 0]] * 4 + [[0, 0, 1e-3]])
+    moved = transfer_displacements(np.array([[0.5e-3, 0.5e-3, 0]]), sparse, disp)
+    assert np.allclose(moved[0], [0.5e-3 + 1e-6, 0.5e-3, 0], rtol=0, atol=1e-18)
+
+
+def test_voxel_downsample_keeps_one_centroid_per_voxel():
+    xy = np.stack(np.meshgrid(*[np.arange(60) * 50e-6] * 2, indexing="ij"), -1).reshape(-1, 2)
+    points = np.column_stack([xy, np.zeros(len(xy))])      # 3 x 3 mm at 50 µm
+    down = voxel_downsample(points)                        # 300 µm default
+    assert len(down) == 100
+    from scipy.spatial import cKDTree
+    d, _ = cKDTree(down).query(down, k=2)
+    assert np.allclose(d[:, 1], 300e-6, rtol=0, atol=1e-12)
+    assert np.allclose(down.min(axis=0), [125e-6, 125e-6, 0], rtol=0, atol=1e-12)
+    assert len(voxel_downsample(points, spacing=150e-6)) == 400
+
+
+@pytest.mark.parametrize("src, tgt, error", [
+    (np.zeros((0, 3)), np.ones((5, 3)), TooFewPointsError),
+    (np.ones((5, 3)), np.zeros((0, 3)), TooFewPointsError),
+    (np.array([[0, 0, np.nan]]), np.ones((5, 3)), InvalidCloudError),
+    (np.ones((5, 3)), np.array([[np.inf, 0, 0]]), InvalidCloudError),
+    (np.ones((5, 2)), np.ones((5, 3)), InvalidCloudError),
+    (np.ones((5, 3)), np.ones(3), InvalidCloudError),
+    (np.ones((5, 3)), np.ones((7, 3)), DegenerateFitError),      # sigma^2 = 0
+])
+def test_cpd_rejects_bad_clouds(src, tgt, error):
+    with pytest.raises(error, match="expected"):
+        cpd_nonrigid(src, tgt, 300.0, 2e-3)
+
+
+@pytest.mark.parametrize("kwargs", [
+    dict(alpha=0.0), dict(alpha=-1.0), dict(alpha=np.nan), dict(alpha=np.inf),
+    dict(alpha="2"), dict(beta=0.0), dict(beta=-2e-3), dict(beta=np.nan), dict(beta=None),
+    dict(w=1.0), dict(w=-0.1), dict(w=np.nan), dict(w=1.5),
+    dict(max_iterations=0), dict(max_iterations=2.5), dict(max_iterations=True),
+    dict(tolerance=-1e-9), dict(tolerance=np.nan),
+])
+def test_cpd_rejects_bad_parameters(clouds, kwargs):
+    src, tgt = clouds
+    args = dict(alpha=300.0, beta=2e-3) | kwargs
+    with pytest.raises(OctregError, match="expected"):
+        cpd_nonrigid(src, tgt, **args)
+
+
+@pytest.mark.parametrize("dense, sparse, disp, k", [
+    (np.zeros((0, 3)), np.ones((4, 3)), np.ones((4, 3)), 4),
+    (np.full((2, 3), np.nan), np.ones((4, 3)), np.ones((4, 3)), 4),
+    (np.ones((2, 3)), np.ones((4, 3)), np.ones((3, 3)), 4),           # one row short
+    (np.ones((2, 3)), np.ones((4, 3)), np.ones((4, 2)), 4),
+    (np.ones((2, 3)), np.ones((3, 3)), np.ones((3, 3)), 4),           # k > sparse points
+    (np.ones((2, 3)), np.ones((4, 3)), np.ones((4, 3)), 0),
+    (np.ones((2, 3)), np.ones((4, 3)), np.ones((4, 3)), 2.0),
+])
+def test_transfer_rejects_bad_input(dense, sparse, disp, k):
+    with pytest.raises(OctregError, match="expected"):
+        transfer_displacements(dense, sparse, disp, k=k)
+
+
+@pytest.mark.parametrize("points, spacing", [
+    (np.zeros((0, 3)), 300e-6), (np.array([[np.nan, 0, 0]]), 300e-6),
+    (np.ones((3, 3)), 0.0), (np.ones((3, 3)), -1e-4), (np.ones((3, 3)), np.nan),
+    (np.ones((3, 3)), "300e-6"),
+])
+def test_voxel_downsample_rejects_bad_input(points, spacing):
+    with pytest.raises(OctregError, match="expected"):
+        voxel_downsample(points, spacing)
