@@ -7,6 +7,7 @@ Seed 001: needle-tip localisation, the OCT -> robot map, refraction dewarping.
 from .alignment import initial_alignment
 from .calibration import AffineMap, InvalidModelError, calibration_positions, fit_affine_lm
 from .clouds import iioct_points
+from .cpd import NonrigidResult, cpd_nonrigid, transfer_displacements
 from .curvature import correct_curvature, target_sphere_center
 from .errors import (DegenerateFitError, InvalidCloudError, MissingLandmarkError, OctregError,
                      RegistrationFailedError, TooFewPointsError)
@@ -26,7 +27,7 @@ __all__ = [
     "AffineMap", "InvalidModelError", "LocalSurface", "NeedleNotFoundError",
     "ThresholdTipDetector", "TipDetection", "TipDetector", "TotalInternalReflectionError",
     "calibration_positions", "dewarp", "fit_affine_lm", "local_surface", "locate_tip",
-    "snell_angle",
+    "snell_angle", "NonrigidResult", "cpd_nonrigid", "transfer_displacements",
     "DegenerateFitError", "ICPConfig", "InvalidCloudError", "Landmarks", "MissingLandmarkError",
     "OctregError", "PipelineResult", "R_ZUP_OCT", "RegistrationConfig", "RegistrationFailedError",
     "RegistrationResult", "Sphere", "SurfaceCloud", "TooFewPointsError", "chamfer_distance",
