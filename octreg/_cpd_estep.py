@@ -207,9 +207,10 @@ def _openblas_local_setters() -> tuple:
     """openblas_set_num_threads_local of each OpenBLAS mapped into this process (Linux)."""
     try:
         with open("/proc/self/maps") as maps:
-            paths = sorted({line.split()[-1] for line in maps
-                            if "openblas" in line.lower() and ".so" in line})
-    except OSError:
+            fields = [line.split(maxsplit=5) for line in maps]
+        paths = sorted({f[5].strip() for f in fields
+                        if len(f) == 6 and "openblas" in f[5].lower() and ".so" in f[5]})
+    except OSError:                                  # not Linux: leave OpenBLAS alone
         return ()
     setters = []
     for path in paths:

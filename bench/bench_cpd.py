@@ -1,0 +1,251 @@
+"""Nonrigid CPD benchmark in seed 000's setting: the uncorrected OCT surface (apparent radius
+20.6 mm, 2.8 µm axial steps, 100 µm off) at 300 µm (1 156 points over 10 x 10 mm) against
+an iiOCT cloud (a 10 x 10 mm grid at 50 µm on the 9.356 mm model eye, 10 µm noise, 40 401
+points). eyesim's ``cpd_nonrigid`` beside the exact dense float64 algorithm (pycpd's
+equations, written out below), pycpd and probreg, each in its own process, all in one run:
+wall time, peak memory, and agreement (max |difference| of the transformed points) with the
+exact algorithm. Then the alpha sweep of Fig. 8 and the 4-NN transfer to the dense OCT cloud.
+
+    .venv/bin/python bench/bench_cpd.py [--repeats 7] [--skip-pycpd] [--skip-probreg]
+
+alpha (regularisation, m^-2) is pycpd's alpha with points in metres. Seed 000 gives no unit;
+its largest alpha, 2, is pycpd's default (alpha = beta = 2), so its values are taken as for
+coordinates in mm: alpha sigma^2 is dimensionless, so 0.0003 mm^-2 = 300 m^-2; beta = 2 mm;
+tolerance 1e-9 m^2 (pycpd's 0.001 in mm^2).
+Anchors: target <= 0.5 s and <= 1 GiB here; seed 000: CPD 7.9-63.2 s (i5 laptop).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import pickle
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from octreg import cpd as octreg_cpd  # noqa: E402
+from sim.eye import model_eye  # noqa: E402
+
+R_OCT = 20.6e-3                       # apparent OCT radius before CC (seed 000)
+BETA, TOLERANCE = 2e-3, 1e-9          # [m], [m^2]
+ALPHAS_MM = (2.0, 0.0003, 0.00005)    # Fig. 8, coordinates in mm
+MAIN_ALPHA_MM = 0.0003                # seed 000's choice for the model eye (Fig. 8b)
+
+
+def _grid(half: float, nx: int, ny: int) -> np.ndarray:
+    x, y = np.linspace(-half, half, nx), np.linspace(-half, half, ny)
+    return np.stack(np.meshgrid(x, y, indexing="ij"), axis=-1).reshape(-1, 2)
+
+
+def make_clouds(seed: int = 0):
+    """(source (M, 3), dense OCT (K, 3), target (N, 3)) [m], eye frame; the source is the OCT
+    surface on a 300 µm lateral grid (34 x 34), the dense OCT at 24.4 x 97.6 µm."""
+    rng = np.random.default_rng(seed)
+    eye = model_eye()
+    tgt = eye.surface(_grid(5e-3, 201, 201))
+    tgt += rng.normal(scale=10e-6, size=(len(tgt), 1)) * tgt / np.linalg.norm(tgt, axis=1,
+                                                                              keepdims=True)
+    return _oct(eye, _grid(4.95e-3, 34, 34)), _oct(eye, _grid(5e-3, 410, 103)), tgt
+
+
+def _oct(eye, xy: np.ndarray) -> np.ndarray:
+    """The model eye as the OCT shows it before CC: flattened to R_OCT, 2.8 µm axial steps,
+    100 µm off after the initial alignment."""
+    sag = R_OCT - np.sqrt(R_OCT ** 2 - np.sum(xy ** 2, axis=1))
+    z = np.round((-eye.radius + sag + eye.height(xy)) / 2.8e-6) * 2.8e-6
+    return np.column_stack([xy, z]) + [100e-6, -50e-6, 30e-6]
+
+
+def dense_reference(Y, X, alpha, beta=BETA, max_iterations=100, tolerance=TOLERANCE, w=0.0):
+    """The exact algorithm: pycpd's DeformableRegistration equations in float64, the M x N
+    probabilities formed in chunks of targets (bounded memory), distances by one product
+    about the target's mean (CPD is translation invariant)."""
+    origin = X.mean(axis=0)
+    Y, X = Y - origin, X - origin
+    M, N = len(Y), len(X)
+    G = np.exp(-np.sum((Y[:, None] - Y[None]) ** 2, axis=2) / (2 * beta ** 2))
+    sigma2 = (np.sum((X.mean(0) - Y.mean(0)) ** 2) + np.var(X, 0).sum() + np.var(Y, 0).sum()) / 3
+    T, xx, diff, it = Y.copy(), np.sum(X * X, axis=1), np.inf, 0
+    while it < max_iterations and diff > tolerance:
+        c = (2 * np.pi * sigma2) ** 1.5 * w / (1 - w) * M / N
+        p1, px, pt1, tt = np.zeros(M), np.zeros((M, 3)), np.zeros(N), np.sum(T * T, axis=1)
+        for a in range(0, N, 4096):
+            d2 = np.maximum(tt[:, None] + xx[None, a:a + 4096] - 2 * T @ X[a:a + 4096].T, 0)
+            P = np.exp(-d2 / (2 * sigma2))
+            den = P.sum(axis=0)
+            den[den == 0] = np.finfo(float).eps
+            P /= den + c
+            p1 += P.sum(axis=1)
+            px += P @ X[a:a + 4096]
+            pt1[a:a + 4096] = P.sum(axis=0)
+        W = np.linalg.solve(p1[:, None] * G + alpha * sigma2 * np.eye(M), px - p1[:, None] * Y)
+        T = Y + G @ W
+        new = (pt1 @ xx - 2 * np.sum(T * px) + p1 @ np.sum(T * T, axis=1)) / (p1.sum() * 3)
+        new = tolerance / 10 if new <= 0 else new
+        diff, sigma2, it = abs(new - sigma2), new, it + 1
+    return T + origin, it
+
+
+def _pycpd(Y, X, alpha):
+    import pycpd
+    reg = pycpd.DeformableRegistration(X=X, Y=Y, alpha=alpha, beta=BETA, tolerance=TOLERANCE)
+    T, _ = reg.register()
+    return T, reg.iteration
+
+
+def _probreg(Y, X, alpha, iterations):
+    from probreg import cpd
+    # probreg's beta is the kernel variance (G = exp(-d^2 / (2 beta))); lmd is alpha
+    res = cpd.registration_cpd(Y, X, tf_type_name="nonrigid", w=0.0, maxiter=iterations,
+                               tol=0.0, beta=BETA ** 2, lmd=alpha)
+    return res.transformation.transform(Y), iterations
+
+
+def _ours(Y, X, alpha):
+    r = octreg_cpd.cpd_nonrigid(Y, X, alpha, BETA, tolerance=TOLERANCE)
+    return r.transformed, r.iterations
+
+
+METHODS = {"eyesim cpd_nonrigid": _ours, "exact dense float64": dense_reference,
+           "pycpd 2.0 DeformableRegistration": _pycpd, "probreg 0.3 NonRigidCPD": _probreg}
+
+
+def worker(job: dict) -> dict:
+    """Run one method in this process: ``repeats`` timed runs and one run under tracemalloc
+    (the same run when repeats == 1); peak RSS of the process and its growth over the runs."""
+    fn = METHODS[job["method"]]
+    args = [job["Y"], job["X"], job["alpha"]] + job.get("extra", [])
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    times = []
+    for _ in range(job["repeats"] if job["repeats"] > 1 else 0):
+        t0 = time.perf_counter()
+        fn(*args)
+        times.append(time.perf_counter() - t0)
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    T, iterations = fn(*args)
+    times = times or [time.perf_counter() - t0]
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return dict(T=T, iterations=iterations, times=times, traced=peak,
+                rss=rss * 1024, rss_growth=(rss - rss0) * 1024)
+
+
+def run_isolated(method: str, Y, X, alpha, repeats: int, extra=()) -> dict | str:
+    """``worker`` in a fresh interpreter (own peak RSS); returns its result or the error."""
+    with tempfile.TemporaryDirectory() as tmp:
+        job, out = Path(tmp) / "job.pkl", Path(tmp) / "out.pkl"
+        job.write_bytes(pickle.dumps(dict(method=method, Y=Y, X=X, alpha=alpha,
+                                          repeats=repeats, extra=list(extra))))
+        proc = subprocess.run([sys.executable, __file__, "--worker", str(job), str(out)],
+                              capture_output=True, text=True)
+        if proc.returncode != 0:
+            return proc.stderr.strip().splitlines()[-1] if proc.stderr else "failed"
+        return pickle.loads(out.read_bytes())
+
+
+def _row(name: str, res, ref) -> str:
+    if isinstance(res, str):
+        return f"{name:34s} {'not run: ' + res}"
+    t = np.array(res["times"])
+    tt = f"{t.min():.3f} / {np.median(t):.3f}" if len(t) > 1 else f"{t[0]:.2f} (once)"
+    traced = f"{res['traced'] / 2**20:.0f}"
+    agree = np.abs(res["T"] - ref).max() * 1e6
+    return (f"{name:34s} {tt:>16s} {res['iterations']:>5d} {traced:>10s} "
+            f"{res['rss'] / 2**20:>8.0f} {res['rss_growth'] / 2**20:>8.0f} {agree:>11.4f}")
+
+
+def main(repeats: int, skip_pycpd: bool, skip_probreg: bool) -> None:
+    Y, dense, X = make_clouds()
+    from octreg._cpd_estep import _openblas_local_setters
+    blas = len(_openblas_local_setters())
+    print(f"OpenBLAS held to one thread in eyesim's CPD: {'yes' if blas else 'no'} "
+          f"({blas} librar{'y' if blas == 1 else 'ies'}); {os.cpu_count()} cores")
+    print(f"CPD: {len(Y)} source points (OCT at 300 µm) x {len(X)} target points (iiOCT), "
+          f"alpha {MAIN_ALPHA_MM:g} mm^-2 = {MAIN_ALPHA_MM * 1e6:g} m^-2, beta {BETA * 1e3:g} mm, "
+          f"tolerance {TOLERANCE:g} m^2; load {os.getloadavg()[0]:.2f}")
+    print(f"{'method':34s} {'wall s min/med':>16s} {'iter':>5s} {'traced MiB':>10s} "
+          f"{'RSS MiB':>8s} {'growth':>8s} {'vs exact µm':>11s}")
+    refs = {a: run_isolated("exact dense float64", Y, X, a * 1e6, 1) for a in ALPHAS_MM}
+    ours = {a: run_isolated("eyesim cpd_nonrigid", Y, X, a * 1e6, repeats) for a in ALPHAS_MM}
+    ref = refs[MAIN_ALPHA_MM]
+    rows = {"eyesim cpd_nonrigid": ours[MAIN_ALPHA_MM], "exact dense float64": ref}
+    for name, skip in (("pycpd 2.0 DeformableRegistration", skip_pycpd),
+                       ("probreg 0.3 NonRigidCPD", skip_probreg)):
+        module = name.split()[0]
+        if skip:
+            rows[name] = "skipped (--skip-" + module + ")"
+        elif not _importable(module):
+            rows[name] = f"{module} is not installed (pip install {module})"
+        else:
+            extra = [ref["iterations"]] if module == "probreg" else []
+            rows[name] = run_isolated(name, Y, X, MAIN_ALPHA_MM * 1e6, 1, extra)
+    for name, res in rows.items():
+        print(_row(name, res, ref["T"]))
+    V = octreg_cpd.voxel_downsample(dense, 300e-6)
+    print(_row(f"eyesim, 3-D voxels (M = {len(V)})", run_isolated(
+        "eyesim cpd_nonrigid", V, X, MAIN_ALPHA_MM * 1e6, repeats),
+        run_isolated("exact dense float64", V, X, MAIN_ALPHA_MM * 1e6, 1)["T"]))
+    print("(exact: the dense algorithm in this file; pycpd and probreg once each, probreg with "
+          "the exact run's iteration count; its G is float32, which the M-step's "
+          "(diag(P1) G + alpha sigma^2 I) amplifies at small alpha: it agrees to nm at alpha "
+          "2 mm^-2; RSS: peak of the method's process, growth: over its runs; last row: the "
+          "dense OCT voxel-downsampled to 300 µm (a curved surface in 3-D voxels) against its "
+          "own exact run)")
+    sweep(Y, ours, refs)
+    transfer(Y, dense, X)
+    print(f"anchors: <= 0.5 s and <= 1 GiB here; seed 000 CPD 7.9-63.2 s (i5 laptop); "
+          f"load now {os.getloadavg()[0]:.2f}")
+
+
+def sweep(Y, ours: dict, refs: dict) -> None:
+    """Fig. 8's alpha sweep: ours against the exact algorithm at each alpha."""
+    print(f"\nalpha sweep (Fig. 8): {'alpha mm^-2':>11s} {'m^-2':>8s} {'iter':>5s} "
+          f"{'wall s min/med':>16s} {'exact s':>8s} {'vs exact µm':>11s} {'max |disp| mm':>13s}")
+    for a_mm in ALPHAS_MM:
+        t, ref = np.array(ours[a_mm]["times"]), refs[a_mm]
+        print(f"{'':21s} {a_mm:>11g} {a_mm * 1e6:>8g} {ours[a_mm]['iterations']:>5d} "
+              f"{t.min():>7.3f} / {np.median(t):.3f} {ref['times'][0]:>8.1f} "
+              f"{np.abs(ours[a_mm]['T'] - ref['T']).max() * 1e6:>11.4f} "
+              f"{np.abs(ref['T'] - Y).max() * 1e3:>13.3f}")
+
+
+def transfer(Y, dense, X) -> None:
+    """Seed 000's dense transfer: the 4 nearest downsampled points, distance-weighted."""
+    r = octreg_cpd.cpd_nonrigid(Y, X, MAIN_ALPHA_MM * 1e6, BETA, tolerance=TOLERANCE)
+    t0 = time.perf_counter()
+    moved = octreg_cpd.transfer_displacements(dense, Y, r.displacement)
+    dt = time.perf_counter() - t0
+    from scipy.spatial import cKDTree
+    d, _ = cKDTree(X).query(moved)
+    print(f"\ntransfer to the dense OCT cloud ({len(dense)} points, k = 4): {dt:.3f} s; "
+          f"distance to the nearest iiOCT point median {np.median(d) * 1e6:.1f} µm, "
+          f"95 % {np.percentile(d, 95) * 1e6:.1f} µm (before CPD "
+          f"{np.median(cKDTree(X).query(dense)[0]) * 1e6:.1f} µm)")
+
+
+def _importable(module: str) -> bool:
+    import importlib.util
+    return importlib.util.find_spec(module) is not None
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 4 and sys.argv[1] == "--worker":
+        Path(sys.argv[3]).write_bytes(pickle.dumps(worker(pickle.loads(
+            Path(sys.argv[2]).read_bytes()))))
+        sys.exit(0)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=7, help="timed runs of eyesim's CPD")
+    parser.add_argument("--skip-pycpd", action="store_true", help="pycpd takes ~70 s")
+    parser.add_argument("--skip-probreg", action="store_true", help="probreg takes ~20 s")
+    a = parser.parse_args()
+    main(a.repeats, a.skip_pycpd, a.skip_probreg)
