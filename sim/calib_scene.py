@@ -34,12 +34,12 @@ from .frames import apply as _apply, quat_wxyz as _quat
 from .calib_board import TargetBoardSpec, board_mesh, hole_centres
 from .calib_retina import RPE_DEPTH, RetinaPatchSpec, patch_mesh
 from .errors import UnknownNameError
-from .eye_model import GROUP_RETINA
+from .eye_model import GROUP_RETINA, add_mesh
 from .motion import ServoResult, servo_to
 from .oct_spec import ScannerSpec
 from .robots import sher
 from .robots.base import Rig, compose
-from .scene import TIMESTEP
+from .scene import scene_root
 
 if TYPE_CHECKING:
     from .calib_render import CalibCScan
@@ -165,7 +165,7 @@ def build_calibration_scene(target: str = "board", spec: CalibSceneSpec | None =
     centre = _apply(scanner.T_world_scanner @ scanner.T_scanner_oct(scanner.zero_delay),
                     0.5 * np.array([scanner.field[0], scanner.depth_range, scanner.field[1]]))
     T_world_base = _base_pose(spec, q_home, centre)
-    root = _root()
+    root = scene_root("eyesim_calibration")
     frame = root.worldbody.attach(_target_mjcf(target, spec))
     frame.pos, frame.quat = T_world_target[:3, 3], _quat(T_world_target[:3, :3])
     root.worldbody.attach(compose(sher.SPEC, "needle", T_world_base).mjcf_model)
@@ -236,30 +236,14 @@ def _target_mjcf(target: str, spec: CalibSceneSpec) -> mjcf.RootElement:
     if target == "board":
         root = mjcf.RootElement(model="target_board")
         body = root.worldbody.add("body", name="board")
-        _add_mesh(root, body, "board", board_mesh(spec.board), GROUP_FIXTURES,
+        add_mesh(root, body, "board", board_mesh(spec.board), GROUP_FIXTURES,
                   [0.75, 0.76, 0.78, 1])
         return root
     root = mjcf.RootElement(model="retina_patch")
     body = root.worldbody.add("body", name="patch")
-    _add_mesh(root, body, "ilm", patch_mesh(spec.retina), GROUP_RETINA, [0.85, 0.45, 0.4, 1])
-    _add_mesh(root, body, "rpe", patch_mesh(spec.retina, RPE_DEPTH), GROUP_RETINA,
+    add_mesh(root, body, "ilm", patch_mesh(spec.retina), GROUP_RETINA, [0.85, 0.45, 0.4, 1])
+    add_mesh(root, body, "rpe", patch_mesh(spec.retina, RPE_DEPTH), GROUP_RETINA,
               [0.35, 0.2, 0.15, 1])
-    return root
-
-
-def _add_mesh(root, body, name: str, mesh, group: int, rgba) -> None:
-    data = mesh.export(file_type="stl")
-    root.asset.add("mesh", name=name, file=mjcf.Asset(data, ".stl"), inertia="shell")
-    body.add("geom", name=name, type="mesh", mesh=name, contype=0, conaffinity=0,
-             group=group, rgba=rgba, mass=1e-4)
-
-
-def _root() -> mjcf.RootElement:
-    root = mjcf.RootElement(model="eyesim_calibration")
-    root.option.timestep, root.option.integrator = TIMESTEP, "implicitfast"
-    root.worldbody.add("light", pos=[0, 0, 1.0], dir=[0, 0, -1])
-    root.worldbody.add("geom", name="floor", type="plane", size=[0.3, 0.3, 0.01], group=0,
-                       rgba=[0.2, 0.22, 0.25, 1], contype=0, conaffinity=0)
     return root
 
 

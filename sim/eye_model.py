@@ -107,19 +107,20 @@ def eye_mjcf(spec: EyeSpec, closed_sky: bool) -> mjcf.RootElement:
     """The eye as an MJCF model (body ``eye`` at the origin), ready to attach to a scene."""
     root = mjcf.RootElement(model=spec.name)
     eye = root.worldbody.add("body", name="eye")
-    _add_mesh(root, eye, "retina", retina_mesh(spec), GROUP_RETINA, [0.85, 0.45, 0.4, 1])
+    add_mesh(root, eye, "retina", retina_mesh(spec), GROUP_RETINA, [0.85, 0.45, 0.4, 1])
     for name, fromto, radius in wire_capsules(spec):
         eye.add("geom", name=name, type="capsule", fromto=fromto, size=[radius],
                 contype=0, conaffinity=0, group=GROUP_RETINA, rgba=[0.6, 0.6, 0.65, 1])
     if closed_sky:
         apex = spec.anterior.axial_length - spec.radius
         for name, depth, radius, aperture, _, _ in spec.anterior.surfaces():
-            _add_mesh(root, eye, name, cap_mesh(apex - depth, radius, aperture),
+            add_mesh(root, eye, name, cap_mesh(apex - depth, radius, aperture),
                       GROUP_OPTICS, [0.7, 0.85, 1.0, 0.25])
     return root
 
 
-def _add_mesh(root, body, name: str, mesh: trimesh.Trimesh, group: int, rgba) -> None:
+def add_mesh(root, body, name: str, mesh: trimesh.Trimesh, group: int, rgba) -> None:
+    """Add ``mesh`` (built in memory) as a non-colliding mesh geom of ``body``."""
     data = mesh.export(file_type="stl")
     root.asset.add("mesh", name=name, file=mjcf.Asset(data, ".stl"), inertia="shell")
     body.add("geom", name=name, type="mesh", mesh=name, contype=0, conaffinity=0,

@@ -59,7 +59,7 @@ def build_scene(spec: EyeSpec, robot: str, instrument: str | None = None,
     closed_sky = (robot == "rcm4dof") if closed_sky is None else closed_sky
     T_world_eye = _default_eye_pose() if T_world_eye is None else np.asarray(T_world_eye, float)
     rspec = robot_spec(robot)
-    root = _root()
+    root = scene_root()
     eye_frame = root.worldbody.attach(eye_mjcf(spec, closed_sky))
     eye_frame.pos, eye_frame.quat = T_world_eye[:3, 3], _quat(T_world_eye[:3, :3])
     rcm = _apply(T_world_eye, sclerotomy(spec)) if robot == "rcm4dof" else None
@@ -75,8 +75,9 @@ def build_scene(spec: EyeSpec, robot: str, instrument: str | None = None,
     return Scene(spec, closed_sky, model, data, rig, T_world_eye, rcm, truth)
 
 
-def _root() -> mjcf.RootElement:
-    root = mjcf.RootElement(model="eyesim")
+def scene_root(model: str = "eyesim") -> mjcf.RootElement:
+    """An empty scene: the robots' timestep and integrator, a light and a floor."""
+    root = mjcf.RootElement(model=model)
     root.option.timestep, root.option.integrator = TIMESTEP, "implicitfast"
     root.worldbody.add("light", pos=[0, 0, 1.0], dir=[0, 0, -1])
     root.worldbody.add("geom", name="floor", type="plane", size=[0.3, 0.3, 0.01], group=0,
