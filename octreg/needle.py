@@ -15,6 +15,13 @@ outermost point of the needle mesh as the tip and the B-scan through the centre 
 4. the axis is the principal PCA direction; the tip is the outermost point along it at the end
    farther from the volume border (the needle enters through the border, its tip is inside).
 
+A full seed-001 volume (512 x 1024 x 512) is 268 M voxels, and labelling all of it takes
+seconds and gigabytes. With ``coarse_factor`` f > 1 steps 2-3 first run on the f x f x f block
+counts of bright voxels (a block is bright when >= ``coarse_fill`` of it is), the needle found
+there gives a region of interest (its blocks plus a margin), and the full-resolution steps 2-4
+run inside it only. Nothing changes but the extent: clearances are measured to the border of
+the whole volume, and when the coarse pass finds no needle the whole volume is searched.
+
 Volumes are (U, V, W) arrays in the ``oct`` frame: U lateral fast axis, V depth away from the
 scanner, W slow axis; voxel (i, j, k) sits at (i du, j dv, k dw) [m], as in ``cscan_surface``.
 Any detector with ``detect(volume, voxel_size) -> TipDetection`` (``TipDetector``), e.g. a
@@ -115,9 +122,18 @@ class ThresholdTipDetector:
     layer_window: float = 400e-6
     layer_tolerance: float = 20e-6
     border_voxels: float = 2.0
+    coarse_factor: int = 4
+    coarse_fill: float = 0.125
 
     def __post_init__(self):
-        _check_positive(self, "layer_window", "layer_tolerance", "border_voxels")
+        _check_positive(self, "layer_window", "layer_tolerance", "border_voxels", "coarse_fill")
+        if int(self.coarse_factor) != self.coarse_factor or not 1 <= self.coarse_factor <= 8:
+            raise InvalidCloudError(
+                f"coarse_factor: expected an integer in 1..8 (1: no coarse pass), got "
+                f"{self.coarse_factor!r}")
+        if self.coarse_fill > 1:
+            raise InvalidCloudError(f"coarse_fill: expected a share in (0, 1], got "
+                                    f"{self.coarse_fill!r}")
         if not np.isfinite(self.threshold):
             raise InvalidCloudError(f"threshold: expected a finite number, got {self.threshold!r}")
         if int(self.min_voxels) != self.min_voxels or self.min_voxels < 4:
@@ -131,17 +147,47 @@ class ThresholdTipDetector:
         """Find the needle tip in a (U, V, W) volume; raises NeedleNotFoundError."""
         vol, size = check_volume(volume), check_voxel_size(voxel_size)
         bright = vol >= self.threshold
-        n_bright = int(bright.sum())
+        roi = self._region(bright, size)
+        found = None if roi is None else self._search(bright[roi], size, self.min_voxels)
+        if found is None or found[0] is None:      # no coarse pass, or it missed the needle
+            roi = tuple(slice(0, n) for n in bright.shape)
+            found = self._search(bright, size, self.min_voxels)
+        best, share, (labels, n, parts) = found
+        if best is None:
+            raise NeedleNotFoundError(self._not_found(int(bright.sum()), labels, n, parts))
+        corner = np.array([s.start for s in roi])
+        return _tip_of(best.shifted(corner, size), vol.shape, size, share, self.border_voxels)
+
+    def _search(self, bright: np.ndarray, size: np.ndarray, min_voxels: int):
+        """Steps 2-3 on a (U, V, W) bool mask: (the needle component or
+        None, its share, (labels, count, components)) for the error message."""
         if self.remove_layers:
-            bright &= ~flat_layer_mask(bright, size, self.layer_window, self.layer_tolerance)
+            bright = bright & ~flat_layer_mask(bright, size, self.layer_window,
+                                       max(self.layer_tolerance, 1.5 * size[1]))
         labels, n = ndimage.label(bright, structure=_CONNECTIVITY)
-        parts = _components(labels, size, self.min_voxels)
+        parts = _components(labels, size, min_voxels)
         needles = [c for c in parts if c.elongation >= self.min_elongation]
         if not needles:
-            raise NeedleNotFoundError(self._not_found(n_bright, labels, n, parts))
+            return None, 0.0, (labels, n, parts)
         best = max(needles, key=lambda c: c.n_voxels)
-        share = best.n_voxels / sum(c.n_voxels for c in needles)
-        return _tip_of(best, vol.shape, size, share, self.border_voxels)
+        return best, best.n_voxels / sum(c.n_voxels for c in needles), (labels, n, parts)
+
+    def _region(self, bright: np.ndarray, size: np.ndarray) -> tuple[slice, ...] | None:
+        """Slices of the full volume around the needle found in the block counts (two blocks
+        of margin), or None (coarse pass off, volume too small, or no needle found)."""
+        f = int(self.coarse_factor)
+        if f == 1 or min(bright.shape) < 16 * f:
+            return None
+        coarse = block_counts(bright, f) >= self.coarse_fill * f ** 3
+        try:
+            best, _, _ = self._search(coarse, size * f, max(4, self.min_voxels // f ** 2))
+        except InvalidCloudError:                  # layer window too small for the blocks
+            return None
+        if best is None:
+            return None
+        lo = np.maximum(best.index.min(axis=0) - 2, 0) * f
+        hi = np.minimum((best.index.max(axis=0) + 3) * f, bright.shape)
+        return tuple(slice(int(a), int(b)) for a, b in zip(lo, hi))
 
     def _not_found(self, n_bright: int, labels: np.ndarray, n: int, parts) -> str:
         sizes = np.sort(np.bincount(labels.ravel())[1:])[::-1][:3].tolist()
@@ -195,6 +241,31 @@ class _Component:
     @property
     def n_voxels(self) -> int:
         return len(self.points)
+
+    def shifted(self, corner: np.ndarray, size: np.ndarray) -> _Component:
+        """The component found in a sub-volume whose first voxel is ``corner`` (3,) int."""
+        offset = corner * size
+        return _Component(self.points + offset, self.index + corner, self.centroid + offset,
+                          self.axis, self.elongation)
+
+
+def block_counts(mask: np.ndarray, f: int) -> np.ndarray:
+    """(U // f, V // f, W // f) uint16 counts of True voxels in each f x f x f block of a
+    (U, V, W) bool mask, 1 <= f <= 15 (a trailing partial block is dropped). Sums of strided
+    slices, one axis at a time: several times faster than a reduction over a 6-D view."""
+    U, V, W = (n // f for n in mask.shape)
+    a = np.ascontiguousarray(mask[:U * f, :V * f, :W * f]).view(np.uint8)
+    a = a.reshape(U * f, V * f, W, f)
+    s = a[..., 0].copy()                               # <= f per (u, v, w-block)
+    for k in range(1, f):
+        s += a[..., k]
+    t = s[:, 0::f].copy()                              # <= f^2 <= 225: still uint8
+    for k in range(1, f):
+        t += s[:, k::f]
+    out = t[0::f].astype(np.uint16)
+    for k in range(1, f):
+        out += t[k::f]
+    return out
 
 
 def _components(labels: np.ndarray, size: np.ndarray, min_voxels: int) -> list[_Component]:

@@ -5,6 +5,7 @@ import pytest
 
 from octreg.errors import InvalidCloudError, OctregError
 from octreg.needle import (NeedleNotFoundError, ThresholdTipDetector, TipDetection, TipDetector,
+                           block_counts,
                            flat_layer_mask, locate_tip)
 
 SHAPE = (128, 256, 128)                                   # (U, V, W), a quarter of seed 001's
@@ -193,3 +194,43 @@ def test_input_errors():
         ThresholdTipDetector(threshold=128, layer_window=-1.0)
     with pytest.raises(InvalidCloudError, match=">= 5 A-scans"):
         ThresholdTipDetector(threshold=128, layer_window=10e-6).detect(vol, FINE)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_coarse_pass_changes_nothing_but_the_extent(seed):
+    """The region of interest from the block counts gives the full-volume answer."""
+    vol, _, _ = _scene(seed, FINE)
+    coarse = ThresholdTipDetector(threshold=THRESHOLD, coarse_factor=4)
+    full = ThresholdTipDetector(threshold=THRESHOLD, coarse_factor=1)
+    assert coarse._region(vol >= THRESHOLD, FINE) is not None       # the coarse pass ran
+    a, b = coarse.detect(vol, FINE), full.detect(vol, FINE)
+    np.testing.assert_allclose(a.tip, b.tip, rtol=0, atol=1e-12)     # PCA in shifted
+    np.testing.assert_allclose(a.axis, b.axis, rtol=0, atol=1e-12)   # coordinates: rounding
+    assert (a.n_voxels, a.bscan_w, a.entry_clearance) == (b.n_voxels, b.bscan_w,
+                                                          b.entry_clearance)
+
+
+def test_coarse_pass_missing_the_needle_falls_back_to_the_full_volume(monkeypatch):
+    """A region of interest without the needle (a coarse pass gone wrong) costs time only."""
+    vol, tip, _ = _scene(4, FINE)
+    corner = (slice(0, 20), slice(0, 20), slice(0, 20))
+    monkeypatch.setattr(ThresholdTipDetector, "_region", lambda self, bright, size: corner)
+    assert (np.abs(DETECTOR.detect(vol, FINE).tip - tip) / FINE).max() <= 1.0
+
+
+def test_block_counts_against_a_reshaped_sum():
+    rng = np.random.default_rng(3)
+    mask = rng.random((37, 42, 29)) < 0.3
+    for f in (1, 2, 3, 4):
+        U, V, W = (n // f for n in mask.shape)
+        ref = mask[:U * f, :V * f, :W * f].reshape(U, f, V, f, W, f).sum(axis=(1, 3, 5))
+        np.testing.assert_array_equal(block_counts(mask, f), ref)
+
+
+def test_coarse_settings_are_checked():
+    with pytest.raises(InvalidCloudError, match="coarse_factor"):
+        ThresholdTipDetector(threshold=128, coarse_factor=0)
+    with pytest.raises(InvalidCloudError, match="coarse_factor"):
+        ThresholdTipDetector(threshold=128, coarse_factor=2.5)
+    with pytest.raises(InvalidCloudError, match="coarse_fill"):
+        ThresholdTipDetector(threshold=128, coarse_fill=1.5)
