@@ -5,10 +5,18 @@ outermost point of the needle mesh as the tip and the B-scan through the centre 
 ``ThresholdTipDetector`` does the same from intensities alone:
 
 1. threshold the volume;
-2. remove large flat layers (target board, retina surface): per A-scan, the first bright run
-   (cut at the layer's thickness) when its first bright voxel lies within ``layer_tolerance``
-   of the median first-surface depth over ``layer_window``; an 80 um needle is too narrow to
-   move that median (keep the window several needle widths wide), so it stays;
+2. remove large flat layers, by one of two rules (``layers``):
+   "first" (target board, retina surface): per A-scan, the first bright run (cut at the
+   layer's thickness) when its first bright voxel lies within ``layer_tolerance`` of the median
+   first-surface depth over ``layer_window``; an 80 um needle is too narrow to move that
+   median (keep the window several needle widths wide), so it stays;
+   "shadow" (a needle inside layered tissue, where the layers above and beside it are as
+   bright as it): metal casts a shadow, tissue does not, so keep only the last bright run of
+   the A-scans whose last bright voxel is more than ``layer_tolerance`` shallower than the
+   median over ``layer_window`` - the needle's, in air or under the surface; every layer goes.
+   Under tissue that run starts at the surface, so only its last ``shadow_band`` is kept (the
+   bright metal top is ~3 voxels). A tip resting on a surface loses the part within the
+   tolerance of it;
 3. connected components (26-connected, ``scipy.ndimage.label``); the needle is the largest
    component with >= ``min_voxels`` voxels and elongation sqrt(l1 / l2) >= ``min_elongation``
    (l1 >= l2 the two largest PCA eigenvalues of its voxel positions in metres);
@@ -18,8 +26,8 @@ outermost point of the needle mesh as the tip and the B-scan through the centre 
 A full seed-001 volume (512 x 1024 x 512) is 268 M voxels, and labelling all of it takes
 seconds and gigabytes. With ``coarse_factor`` f > 1 steps 2-3 first run on the f x f x f block
 counts of bright voxels (a block is bright when >= ``coarse_fill`` of it is), the needle found
-there gives a region of interest (its blocks plus a margin), and the full-resolution steps 2-4
-run inside it only. Nothing changes but the extent: clearances are measured to the border of
+there gives a region of interest (its voxels plus a margin), and the
+full-resolution steps 2-4 run inside it only. Nothing changes but the extent: clearances are measured to the border of
 the whole volume, and when the coarse pass finds no needle the whole volume is searched.
 
 Volumes are (U, V, W) arrays in the ``oct`` frame: U lateral fast axis, V depth away from the
@@ -43,6 +51,7 @@ from .errors import InvalidCloudError, OctregError
 _CONNECTIVITY = np.ones((3, 3, 3), dtype=bool)
 _MEDIAN_TAPS = 15              # taps per axis of the sparse median footprint (speed)
 _LAYER_RUN_PERCENTILE = 90     # layer thickness: this percentile of its first-run lengths
+LAYER_RULES = ("first", "shadow")
 
 
 class NeedleNotFoundError(OctregError):
@@ -119,6 +128,8 @@ class ThresholdTipDetector:
     min_voxels: int = 50
     min_elongation: float = 3.0
     remove_layers: bool = True
+    layers: str = "first"
+    shadow_band: float = 15e-6
     layer_window: float = 400e-6
     layer_tolerance: float = 20e-6
     border_voxels: float = 2.0
@@ -126,11 +137,15 @@ class ThresholdTipDetector:
     coarse_fill: float = 0.125
 
     def __post_init__(self):
-        _check_positive(self, "layer_window", "layer_tolerance", "border_voxels", "coarse_fill")
+        _check_positive(self, "layer_window", "layer_tolerance", "border_voxels", "coarse_fill",
+                        "shadow_band")
         if int(self.coarse_factor) != self.coarse_factor or not 1 <= self.coarse_factor <= 8:
             raise InvalidCloudError(
                 f"coarse_factor: expected an integer in 1..8 (1: no coarse pass), got "
                 f"{self.coarse_factor!r}")
+        if self.layers not in LAYER_RULES:
+            raise InvalidCloudError(f"layers: expected one of {list(LAYER_RULES)}, got "
+                                    f"{self.layers!r}")
         if self.coarse_fill > 1:
             raise InvalidCloudError(f"coarse_fill: expected a share in (0, 1], got "
                                     f"{self.coarse_fill!r}")
@@ -161,9 +176,12 @@ class ThresholdTipDetector:
     def _search(self, bright: np.ndarray, size: np.ndarray, min_voxels: int):
         """Steps 2-3 on a (U, V, W) bool mask: (the needle component or
         None, its share, (labels, count, components)) for the error message."""
-        if self.remove_layers:
-            bright = bright & ~flat_layer_mask(bright, size, self.layer_window,
-                                       max(self.layer_tolerance, 1.5 * size[1]))
+        tolerance = max(self.layer_tolerance, 1.5 * size[1])
+        if self.remove_layers and self.layers == "first":
+            bright = bright & ~flat_layer_mask(bright, size, self.layer_window, tolerance)
+        elif self.remove_layers:
+            bright = shadow_caster_mask(bright, size, self.layer_window, tolerance,
+                                        max(self.shadow_band, size[1]))
         labels, n = ndimage.label(bright, structure=_CONNECTIVITY)
         parts = _components(labels, size, min_voxels)
         needles = [c for c in parts if c.elongation >= self.min_elongation]
@@ -173,8 +191,11 @@ class ThresholdTipDetector:
         return best, best.n_voxels / sum(c.n_voxels for c in needles), (labels, n, parts)
 
     def _region(self, bright: np.ndarray, size: np.ndarray) -> tuple[slice, ...] | None:
-        """Slices of the full volume around the needle found in the block counts (two blocks
-        of margin), or None (coarse pass off, volume too small, or no needle found)."""
+        """Slices of the full volume around the needle found in the block counts, or None
+        (coarse pass off, volume too small, or no needle found). U and W get half a
+        ``layer_window`` of margin and V two blocks, or for the shadow rule (which compares the
+        deepest bright voxels) the whole depth, so the layer rules see what they see in the
+        whole volume."""
         f = int(self.coarse_factor)
         if f == 1 or min(bright.shape) < 16 * f:
             return None
@@ -185,8 +206,12 @@ class ThresholdTipDetector:
             return None
         if best is None:
             return None
-        lo = np.maximum(best.index.min(axis=0) - 2, 0) * f
-        hi = np.minimum((best.index.max(axis=0) + 3) * f, bright.shape)
+        lateral = int(np.ceil(0.5 * self.layer_window / (f * min(size[0], size[2])))) + 1
+        margin = np.array([lateral, 2, lateral])
+        lo = np.maximum(best.index.min(axis=0) - margin, 0) * f
+        hi = np.minimum((best.index.max(axis=0) + margin + 1) * f, bright.shape)
+        if self.layers == "shadow":
+            lo[1], hi[1] = 0, bright.shape[1]
         return tuple(slice(int(a), int(b)) for a, b in zip(lo, hi))
 
     def _not_found(self, n_bright: int, labels: np.ndarray, n: int, parts) -> str:
@@ -228,6 +253,33 @@ def flat_layer_mask(bright: np.ndarray, voxel_size: np.ndarray, window: float,
     # a needle touching the layer extends the run; cut it at the layer's own thickness
     thickness = np.percentile(run.sum(axis=1)[on_layer], _LAYER_RUN_PERCENTILE)
     return run & (v < start + np.ceil(thickness))
+
+
+def shadow_caster_mask(bright: np.ndarray, voxel_size: np.ndarray, window: float,
+                       tolerance: float, band: float = np.inf) -> np.ndarray:
+    """(U, V, W) bool: the last bright run, at most ``band`` [m] of it, of every A-scan that
+    ends well above its neighbours' (a shadow caster: the needle).
+
+    bright: (U, V, W) bool. An A-scan casts a shadow when its last bright voxel is more than
+    ``tolerance`` [m] shallower than the median last-bright depth over a ``window`` [m]
+    square of A-scans.
+    """
+    size = check_voxel_size(voxel_size)
+    if bright.ndim != 3 or bright.dtype != bool:
+        raise InvalidCloudError(
+            f"shadow_caster_mask: expected a (U, V, W) bool mask, got {bright.dtype} "
+            f"{bright.shape}")
+    n_v = bright.shape[1]
+    any_bright = bright.any(axis=1)
+    last = np.where(any_bright, n_v - 1 - np.argmax(bright[:, ::-1, :], axis=1), -1)
+    ref = ndimage.median_filter(last, footprint=_footprint(size, window, bright.shape),
+                                mode="nearest")
+    caster = any_bright & ((ref - last) * size[1] > tolerance)
+    v = np.arange(n_v)[None, :, None]
+    end = last[:, None, :]
+    below_or_bright = (bright | (v > end))[:, ::-1, :]
+    run = np.logical_and.accumulate(below_or_bright, axis=1)[:, ::-1, :] & (v <= end)
+    return run & caster[:, None, :] & (v > end - band / size[1])
 
 
 @dataclass(frozen=True)

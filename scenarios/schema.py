@@ -79,8 +79,8 @@ class ScenarioError(ValueError):
     """A scenario that cannot be read or validated; the message lists every problem."""
 
 
-def load(path: Path) -> Scenario:
-    """Read and validate a scenario TOML file."""
+def load(path: Path):
+    """Read and validate a scenario TOML file (either kind, see ``parse``)."""
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text())
@@ -91,10 +91,19 @@ def load(path: Path) -> Scenario:
     return parse(data, source=str(path))
 
 
-def parse(data: dict, source: str = "scenario") -> Scenario:
-    """Validate a scenario given as a dict; raises ScenarioError with one line per problem."""
+def parse(data: dict, source: str = "scenario"):
+    """Validate a scenario given as a dict: a ``Scenario`` (registration, the default kind) or,
+    with kind = "calibration", a ``CalibrationScenario``; raises ScenarioError with one line
+    per problem."""
+    from .calib_schema import CalibrationScenario
+
+    kinds = {"registration": Scenario, "calibration": CalibrationScenario}
+    kind = data.get("kind", "registration")
+    if kind not in kinds:
+        raise ScenarioError(f"{source}: 1 problem(s)\n  kind: expected one of "
+                            f"{', '.join(map(repr, kinds))} (got {kind!r})")
     try:
-        return Scenario.model_validate(data)
+        return kinds[kind].model_validate(data)
     except ValidationError as exc:
         raise ScenarioError(format_errors(exc, source)) from None
 
