@@ -16,23 +16,23 @@ def error_table(errors: np.ndarray, voxel: np.ndarray) -> dict:
     """Statistics of (K, 3) target errors [m] (oct axes U, V, W; NaN rows: not evaluated).
 
     Returns lists [U, V, W, L2]: mean_vox, mean_um, rmse_um, std_um; and l2_um (K,) per
-    target, min/max_l2_um, n (evaluated) and n_missing.
+    target (NaN: not evaluated), min/max_l2_um, n (evaluated) and n_missing.
     """
-    e = np.asarray(errors, dtype=float).reshape(-1, 3)
-    ok = np.isfinite(e).all(axis=1)
-    e = e[ok]
+    e_all = np.asarray(errors, dtype=float).reshape(-1, 3)
+    ok = np.isfinite(e_all).all(axis=1)
+    e = e_all[ok]
+    l2_all = np.where(ok, np.linalg.norm(np.nan_to_num(e_all), axis=1) * 1e6, np.nan)
+    base = {"l2_um": l2_all.tolist(), "n": int(len(e)), "n_missing": int((~ok).sum())}
     if not len(e):
         nan4 = [float("nan")] * 4
-        return {"mean_vox": nan4, "mean_um": nan4, "rmse_um": nan4, "std_um": nan4,
-                "l2_um": [], "min_l2_um": float("nan"), "max_l2_um": float("nan"), "n": 0,
-                "n_missing": int((~ok).sum())}
+        return base | {"mean_vox": nan4, "mean_um": nan4, "rmse_um": nan4, "std_um": nan4,
+                       "min_l2_um": float("nan"), "max_l2_um": float("nan")}
     vox = np.column_stack([np.abs(e / voxel), np.linalg.norm(e / voxel, axis=1)])
     um = np.column_stack([np.abs(e), np.linalg.norm(e, axis=1)]) * 1e6
-    return {"mean_vox": vox.mean(axis=0).tolist(), "mean_um": um.mean(axis=0).tolist(),
-            "rmse_um": np.sqrt(np.mean(um ** 2, axis=0)).tolist(),
-            "std_um": um.std(axis=0).tolist(), "l2_um": um[:, 3].tolist(),
-            "min_l2_um": float(um[:, 3].min()), "max_l2_um": float(um[:, 3].max()),
-            "n": int(len(e)), "n_missing": int((~ok).sum())}
+    return base | {"mean_vox": vox.mean(axis=0).tolist(), "mean_um": um.mean(axis=0).tolist(),
+                   "rmse_um": np.sqrt(np.mean(um ** 2, axis=0)).tolist(),
+                   "std_um": um.std(axis=0).tolist(), "min_l2_um": float(um[:, 3].min()),
+                   "max_l2_um": float(um[:, 3].max())}
 
 
 def detection_errors(found: np.ndarray, shown: np.ndarray) -> dict:

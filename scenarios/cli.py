@@ -65,31 +65,69 @@ def validate(files: list[Path] = typer.Argument(..., help="Scenario TOML files."
 
 
 @app.command("run")
-def run_cmd(file: Path = typer.Argument(..., help="A scenario TOML file."),
+def run_cmd(file: Path = typer.Argument(..., help="A scenario TOML file (registration or "
+                                                    "calibration)."),
             out: Path = typer.Option(None, help="Output folder (default runs/<file stem>)."),
             seed: int = typer.Option(None, help="Override the scenario's seed."),
             rerun: str = typer.Option("off", help="Rerun recording: save, spawn or off.")):
-    """Simulate and register one scenario; write result.json (and recording.rrd)."""
+    """Run one scenario; write result.json (and recording.rrd): a registration (seed 000) or,
+    for kind = "calibration", a calibration and targeting run (seed 001) with its report."""
+    _run_file(file, out, seed, rerun, None)
+
+
+@app.command()
+def calibrate(file: Path = typer.Argument(..., help="A calibration scenario TOML file."),
+              out: Path = typer.Option(None, help="Output folder (default runs/<file stem>)."),
+              seed: int = typer.Option(None, help="Override the scenario's seed."),
+              rerun: str = typer.Option("off", help="Rerun recording: save, spawn or off.")):
+    """Seed 001: calibrate the OCT to the robot, reach the targets, write Tables I-II."""
+    _run_file(file, out, seed, rerun, "calibration")
+
+
+def _run_file(file: Path, out: Path | None, seed: int | None, rerun: str,
+              kind: str | None) -> None:
     from .record import make_recorder
-    from .runner import run
     from .schema import load
 
     mode = _rerun_mode(rerun)
     scn = load(file)
+    if kind is not None and scn.kind != kind:
+        raise ScenarioError(f"{file}: expected a scenario of kind {kind!r}, got {scn.kind!r}")
     if seed is not None:
         scn = scn.model_copy(update={"seed": seed})
     out = out or Path("runs") / file.stem
     recorder = make_recorder(mode, file.stem, out / "recording.rrd")
     try:
-        with console.status(f"running {scn.name}"):
-            output = run(scn, recorder=recorder)
+        with console.status(f"running {scn.name}") as status:
+            if scn.kind == "calibration":
+                _calibration(scn, out, recorder, status)
+            else:
+                _registration(scn, out, recorder)
     except BaseException:
         recorder.discard()                       # nothing half-written is left behind
         raise
     recorder.close()
+    console.print(f"wrote {out / 'result.json'}")
+
+
+def _registration(scn, out: Path, recorder) -> None:
+    from .runner import run
+
+    output = run(scn, recorder=recorder)
     write_json(out / "result.json", output.figures | {"status": "ok"})
     console.print(_run_table(output.figures))
-    console.print(f"wrote {out / 'result.json'}")
+
+
+def _calibration(scn, out: Path, recorder, status) -> None:
+    from .calib_report import save_run
+    from .calib_runner import run_calibration, summary_markdown
+
+    output = run_calibration(scn, recorder, progress=lambda msg: status.update(
+        f"{scn.name}: {msg}"))
+    files_ = save_run(out, output)
+    write_json(out / "result.json", output.figures | {"status": "ok"})
+    console.print(summary_markdown(output.figures))
+    console.print(f"report: {files_[-1]}")
 
 
 def _run_table(f: dict) -> Table:
