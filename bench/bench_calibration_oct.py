@@ -3,9 +3,12 @@ the needle, and of the open-sky retina with the needle tip 150 um under the ILM 
 ILM included), beside the 3 s target (seed 001's C-scan rate, 0.326 Hz); then one board
 acquisition as seed 001 runs it - 9 calibration volumes, then 10 targets slightly above holes,
 each reached from the base position (servo_to in physics + render) - beside the 90 s target.
-A volume is 268 MB of uint8: each is dropped as soon as it is timed.
+A volume is 268 MB of uint8: each is dropped as soon as it is timed. Last, the shipped board
+scenario end to end (``scenarios.calib_runner``: servo, render, tip finding, LM fit, targeting,
+statistics), with manual tips only (9 calibration + 1 planning + 10 target volumes, the
+count of the 90 s target) and as shipped (manual and automatic passes: 30 volumes).
 
-    .venv/bin/python bench/bench_calibration_oct.py [--repeats 3] [--png DIR]
+    .venv/bin/python bench/bench_calibration_oct.py [--repeats 3] [--png DIR] [--skip-volumes]
 
 --png DIR writes calib_board_bscan.png and calib_retina_bscan.png (the B-scan through the
 needle tip, resampled to square pixels, the true displayed tip marked in green as in Fig. 4).
@@ -84,6 +87,24 @@ def time_acquisition() -> None:
           f"servo: mean {np.mean(errors) * 1e6:.2f} um, max {np.max(errors) * 1e6:.2f} um")
 
 
+def time_scenario() -> None:
+    from scenarios.calib_runner import run_calibration
+    from scenarios.schema import load
+
+    scn = load(Path(__file__).resolve().parents[1] / "scenarios/calibration/board.toml")
+    manual = scn.model_copy(update={"tips": scn.tips.model_copy(update={"sources": ("manual",)})})
+    for label, s in (("manual tips only", manual), ("as shipped (manual + automatic)", scn)):
+        t0 = time.perf_counter()
+        f = run_calibration(s).figures
+        total = time.perf_counter() - t0
+        t = f["timings_s"]
+        l2 = ", ".join(f"{k} {f[f'mean_l2_um_{k}']:.1f} um" for k in s.tips.sources)
+        print(f"board scenario, {label}: {f['n_volumes']} volumes in {total:.1f} s   target "
+              f"<= {ACQUISITION_TARGET_S:.0f} s for 9 + 10 volumes   (calibration "
+              f"{t['calibration']:.1f} s, targeting {t['targeting']:.1f} s); mean L2 {l2}, "
+              f"true {f['mean_l2_um_true']:.1f} um")
+
+
 def _calibration_points(scene) -> np.ndarray:
     """(9, 3) world tip targets: full motion in U and W, depths in the lower part of the
     volume above the board (seed 001, II-D), in general position."""
@@ -128,7 +149,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--png", type=Path, default=None)
+    parser.add_argument("--skip-volumes", action="store_true")
     args = parser.parse_args()
+    if not args.skip_volumes:
+        _volumes(args)
+    time_scenario()
+
+
+def _volumes(args) -> None:
     time_volume("board", lambda s: s.volume_center + [0.2e-3, 0.0, 0.0], args.repeats,
                 args.png)
     time_volume("retina", lambda s: TARGET_CENTER + [0.1e-3, 0.0, -150e-6], args.repeats,

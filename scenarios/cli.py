@@ -148,12 +148,25 @@ def sweep(trajectory: str = typer.Option("T1,T2", help="Trajectories."),
           cc: str = typer.Option("off,on", help="Curvature correction off, on or both."),
           out: Path = typer.Option(Path("runs/sweep"), help="Output folder."),
           seed: int = typer.Option(None, help="Override every scenario's seed."),
-          rerun: str = typer.Option("off", help="Rerun recordings: save, spawn or off.")):
-    """Seed 000's Table 1 by default: T1/T2 x S1-S3 x CC off/on x both eyes; then the report."""
+          rerun: str = typer.Option("off", help="Rerun recordings: save, spawn or off."),
+          scenario: Path = typer.Option(None, help="Study one scenario file instead (with "
+                                                   "--vary)."),
+          vary: str = typer.Option(None, help="KEY=V1,V2,...: the key the study varies, e.g. "
+                                              "calibration.n_points=4,9,20."),
+          set_: list[str] = typer.Option([], "--set", help="KEY=VALUE fixed for the study "
+                                                          "(repeatable)."),
+          repeats: int = typer.Option(1, help="Seeds per value (seed, seed + 1, ...).")):
+    """Seed 000's Table 1 by default: T1/T2 x S1-S3 x CC off/on x both eyes; then the report.
+    With --scenario and --vary: a study of one scenario (e.g. seed 001's error against the
+    number of calibration points), one run per value and seed, then study.md/png."""
     from rich.progress import Progress
 
     from .report import write_report
     from .sweep import SweepFilter, plan_runs, sweep as run_sweep
+
+    if scenario is not None or vary is not None:
+        _study(scenario, vary, set_, repeats, seed, out)
+        return
 
     flt = SweepFilter(_choices(trajectory, ("T1", "T2"), "--trajectory"),
                       _choices(spacing, ("S1", "S2", "S3"), "--spacing"),
@@ -168,6 +181,34 @@ def sweep(trajectory: str = typer.Option("T1,T2", help="Trajectories."),
     report = write_report(out)
     failed = [r["run"] for r in rows if r["status"] != "ok"]
     console.print(f"{len(rows)} runs, {len(failed)} not ok; report: {report}")
+
+
+def _study(scenario: Path | None, vary: str | None, fixed: list[str], repeats: int,
+           seed: int | None, out: Path) -> None:
+    from rich.progress import Progress
+
+    from .schema import load
+    from .study import parse_assignment, plan_study, run_study, with_value, write_study_report
+
+    if scenario is None or vary is None:
+        raise typer.BadParameter("a study needs both --scenario FILE and --vary KEY=V1,V2,...",
+                                 param_hint="--scenario/--vary")
+    scn = load(scenario)
+    if seed is not None:
+        scn = scn.model_copy(update={"seed": seed})
+    for text in fixed:
+        key, (value,) = parse_assignment(text, many=False)
+        scn = with_value(scn, key, value)
+    key, values = parse_assignment(vary, many=True)
+    runs = plan_study(scn, key, values, repeats)              # every scenario checked first
+    with Progress(console=console) as bar:
+        task = bar.add_task("study", total=len(runs))
+        rows = run_study(runs, key, out,
+                         progress=lambda i, name: bar.update(task, completed=i, description=name))
+        bar.update(task, completed=len(runs))
+    report = write_study_report(out, rows, key)
+    failed = sum(r["status"] != "ok" for r in rows)
+    console.print(f"{len(rows)} runs, {failed} not ok; report: {report}")
 
 
 @app.command()

@@ -1,0 +1,206 @@
+"""Studies: one scenario file, one key varied over a list of values (and over seeds), every run
+in its own folder, one row per run in ``study.csv``, the figures against the value in
+``study.md`` and ``study.png``. Seed 001's calibration studies are the examples:
+
+    eyesim sweep --scenario scenarios/calibration/board.toml \\
+        --vary calibration.n_points=4,6,9,12,16,20 --repeats 3
+    ... --vary tips.manual_noise_um=0,4,8,16,32
+    ... --vary scanner.scan_length_mm=150,50,20,10     (fan distortion: sag X^2 / 2L)
+
+Keys are dotted paths into the scenario (``section.key``); values are TOML scalars. Every
+changed scenario is validated again, so a bad key or value is an error before anything runs.
+The table is rewritten atomically after every run (an interrupted study keeps what it did).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import tomllib
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from octreg import OctregError
+
+from .io import write_json
+from .schema import ScenarioError, parse
+from .sweep import _atomic_write
+
+CALIBRATION_FIGURES = ("mean_l2_um_manual", "mean_l2_um_automatic", "mean_l2_um_true",
+                       "rmse_um_manual", "rmse_um_automatic")
+REGISTRATION_FIGURES = ("mfme_um", "cd_um", "tre_um", "radius_oct_after_cc_mm")
+
+
+def parse_assignment(text: str, many: bool) -> tuple[str, list]:
+    """'a.b=1,2,3' -> ('a.b', [1, 2, 3]) (many) or 'a.b=1' -> ('a.b', [1]); values are TOML
+    scalars or arrays, anything else is taken as a string."""
+    key, sep, rhs = text.partition("=")
+    if not sep or not key.strip() or not rhs.strip():
+        raise ScenarioError(f"expected KEY=VALUE{'S' if many else ''} (e.g. "
+                            f"calibration.n_points=4,9,20), got {text!r}")
+    items = _split(rhs) if many else [rhs]
+    return key.strip(), [_value(v.strip()) for v in items]
+
+
+def _split(rhs: str) -> list[str]:
+    """Top-level comma split that keeps [..] arrays whole."""
+    out, depth, cur = [], 0, ""
+    for ch in rhs:
+        depth += (ch == "[") - (ch == "]")
+        if ch == "," and depth == 0:
+            out.append(cur)
+            cur = ""
+        else:
+            cur += ch
+    return out + [cur]
+
+
+def _value(text: str):
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def with_value(scn, key: str, value):
+    """The scenario with ``key`` (dotted) set to ``value``, validated again."""
+    data = scn.model_dump(mode="json")
+    node, parts = data, key.split(".")
+    for p in parts[:-1]:
+        if not isinstance(node.get(p), dict):
+            raise ScenarioError(f"--vary/--set: expected a section {p!r} in {key!r}; "
+                                f"sections: {sorted(k for k, v in node.items() if isinstance(v, dict))}")
+        node = node[p]
+    node[parts[-1]] = value
+    return parse(data, source=f"{scn.name} with {key} = {value!r}")
+
+
+def plan_study(scn, key: str, values: list, repeats: int) -> list[tuple[str, object, int, object]]:
+    """(run name, value, seed, scenario) for every value and seed scn.seed + 0..repeats-1."""
+    if repeats < 1:
+        raise ScenarioError(f"--repeats: expected an integer >= 1, got {repeats}")
+    runs = []
+    for value in values:
+        for r in range(repeats):
+            s = with_value(scn, key, value).model_copy(update={"seed": scn.seed + r})
+            runs.append((f"{key}={_tag(value)}_seed{scn.seed + r}", value, scn.seed + r, s))
+    return runs
+
+
+def _tag(value) -> str:
+    return str(value).replace("/", "_").replace(" ", "")
+
+
+def run_study(runs, key: str, out: Path, progress: Callable[[int, str], None] = lambda i, n: None
+              ) -> list[dict]:
+    """Run every planned run; write out/<run>/result.json and out/study.csv; return rows."""
+    out = Path(out)
+    rows = []
+    for i, (name, value, seed, scn) in enumerate(runs):
+        progress(i, name)
+        rows.append({"run": name, "key": key, "value": value, "seed": seed}
+                    | _one(scn, out / name))
+        write_rows(out / "study.csv", rows)
+    return rows
+
+
+def _one(scn, folder: Path) -> dict:
+    try:
+        figures = _figures(scn, folder)
+    except OctregError as exc:
+        write_json(folder / "result.json", {"scenario": scn.model_dump(mode="json"),
+                                            "status": "failed", "error": str(exc)})
+        return {"status": f"failed: {exc}"}
+    write_json(folder / "result.json", figures | {"status": "ok"})
+    keys = CALIBRATION_FIGURES if scn.kind == "calibration" else REGISTRATION_FIGURES
+    return {"status": "ok"} | {k: figures.get(k, float("nan")) for k in keys}
+
+
+def _figures(scn, folder: Path) -> dict:
+    if scn.kind == "calibration":
+        from .calib_report import save_run
+        from .calib_runner import run_calibration
+
+        output = run_calibration(scn)
+        save_run(folder, output)
+        return output.figures
+    from .runner import run
+
+    return run(scn).figures
+
+
+def write_rows(path: Path, rows: list[dict]) -> None:
+    """study.csv, atomically; columns: the union of the rows' keys in first-seen order."""
+    columns = list(dict.fromkeys(k for r in rows for k in r))
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=columns)
+    w.writeheader()
+    w.writerows(rows)
+    _atomic_write(path, buf.getvalue().encode())
+
+
+def summarise(rows: list[dict]) -> list[dict]:
+    """Per value: mean and std over seeds of every figure, runs ok / planned."""
+    figures = [k for k in dict.fromkeys(k for r in rows for k in r)
+               if k in CALIBRATION_FIGURES + REGISTRATION_FIGURES
+               and any(np.isfinite(float(r.get(k, np.nan))) for r in rows)]
+    out = []
+    for value in dict.fromkeys(_hashable(r["value"]) for r in rows):
+        sel = [r for r in rows if _hashable(r["value"]) == value]
+        ok = [r for r in sel if r["status"] == "ok"]
+        row = {"value": value, "runs": f"{len(ok)}/{len(sel)}"}
+        for k in figures:
+            vals = np.array([float(r[k]) for r in ok], dtype=float)
+            row[k] = float(np.nanmean(vals)) if np.isfinite(vals).any() else float("nan")
+            row[f"{k}_std"] = float(np.nanstd(vals)) if np.isfinite(vals).any() else float("nan")
+        out.append(row)
+    return out
+
+
+def _hashable(v):
+    return tuple(v) if isinstance(v, list) else v
+
+
+def write_study_report(folder: Path, rows: list[dict], key: str) -> Path:
+    """study.md (mean ± std over seeds per value) and study.png."""
+    folder = Path(folder)
+    summary = summarise(rows)
+    figures = [k for k in summary[0] if k in CALIBRATION_FIGURES + REGISTRATION_FIGURES]
+    lines = [f"# Study: {key}\n", f"| {key} | runs | " + " | ".join(figures) + " |",
+             "|" + "---|" * (len(figures) + 2)]
+    for s in summary:
+        cells = [f"{s[k]:.1f} ± {s[k + '_std']:.1f}" for k in figures]
+        lines.append(f"| {s['value']} | {s['runs']} | " + " | ".join(cells) + " |")
+    lines += ["", "Mean ± std over seeds; µm unless the name says otherwise.", "",
+              "![study](study.png)"]
+    _plot(summary, figures, key, folder / "study.png")
+    out = folder / "study.md"
+    out.write_text("\n".join(lines) + "\n")
+    return out
+
+
+def _plot(summary: list[dict], figures: list[str], key: str, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    numeric = all(isinstance(s["value"], (int, float)) for s in summary)
+    x = [s["value"] for s in summary] if numeric else list(range(len(summary)))
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
+    for k in figures:
+        y = np.array([s[k] for s in summary])
+        if np.isfinite(y).any():
+            ax.errorbar(x, y, yerr=[s[k + "_std"] for s in summary], marker="o", capsize=3,
+                        label=k)
+    if not numeric:
+        ax.set_xticks(x, [str(s["value"]) for s in summary])
+    ax.set_xlabel(key)
+    ax.set_ylabel("µm")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
