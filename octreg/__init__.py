@@ -19,7 +19,8 @@ from .refraction import (LocalSurface, TotalInternalReflectionError, dewarp, loc
                          snell_angle)
 from .metrics import (chamfer_distance, crop_to_cylinder, mfme, nearest_distances,
                       overlap_radius, target_registration_error)
-from .pipeline import (ICPConfig, PipelineResult, RegistrationConfig, SurfaceCloud, register)
+from .pipeline import (CPDConfig, ICPConfig, PipelineResult, RegistrationConfig, SurfaceCloud,
+                       register)
 from .segmentation import R_ZUP_OCT, cscan_surface, mscan_distances, to_zup
 from .sphere import Sphere, fit_sphere
 
@@ -29,7 +30,7 @@ __all__ = [
     "calibration_positions", "dewarp", "fit_affine_lm", "local_surface", "locate_tip",
     "snell_angle", "NonrigidResult", "cpd_nonrigid", "transfer_displacements",
     "DegenerateFitError", "ICPConfig", "InvalidCloudError", "Landmarks", "MissingLandmarkError",
-    "OctregError", "PipelineResult", "R_ZUP_OCT", "RegistrationConfig", "RegistrationFailedError",
+    "CPDConfig", "OctregError", "PipelineResult", "R_ZUP_OCT", "RegistrationConfig", "RegistrationFailedError",
     "RegistrationResult", "Sphere", "SurfaceCloud", "TooFewPointsError", "chamfer_distance",
     "correct_curvature", "crop_to_cylinder", "cscan_surface", "estimate_normals", "fit_sphere",
     "icp_point_to_plane", "iioct_points", "initial_alignment", "mfme", "mscan_distances",

@@ -1,10 +1,13 @@
-"""The whole seed-000 pipeline: sphere fits -> curvature correction -> initial alignment -> ICP.
+"""The whole seed-000 pipeline: sphere fits -> curvature correction -> initial alignment -> ICP
+(or nonrigid CPD).
 
     source (diagnostic OCT cloud, z-up frame)      target (iiOCT cloud, robot frame)
       1. fit the OCT and iiOCT spheres (eq. 2)
       2. curvature correction, optional (eq. 3)
       3. initial alignment on fovea and ONH (eqs. 4–5)
-      4. point-to-plane ICP (eq. 6)
+      4. point-to-plane ICP (eq. 6), or method "cpd": nonrigid CPD of the aligned cloud
+         downsampled to 300 µm, its displacements carried to every point by their 4 nearest
+         downsampled points (seed 000's alternative to CC)
       5. MFME on annotated fiducials (eq. 7), cylinder-cropped Chamfer distance (eq. 8)
 
 Inputs are what a real rig has: two clouds, their landmarks and fiducials as annotated in each
@@ -19,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .alignment import initial_alignment
+from .cpd import NonrigidResult, cpd_nonrigid, transfer_displacements, voxel_downsample
 from .curvature import correct_curvature
 from .errors import InvalidCloudError
 from .icp import RegistrationResult, icp_point_to_plane
@@ -77,12 +81,52 @@ class ICPConfig:
 
 
 @dataclass(frozen=True)
+class CPDConfig:
+    """Nonrigid CPD settings (``octreg.cpd_nonrigid``), SI. alpha [m^-2]: a float or (3,)
+    per axis (x, y, z of the target frame); seed 000's 0.0003 for coordinates in mm is 300 here.
+    beta [m]: kernel width (pycpd's default 2, in mm). spacing [m]: voxel downsampling of the
+    aligned OCT cloud (seed 000: 300 µm); neighbours: the dense transfer's k (seed 000: 4)."""
+
+    alpha: float | tuple[float, float, float] = 300.0
+    beta: float = 2e-3
+    w: float = 0.0
+    max_iterations: int = 100
+    tolerance: float = 1e-9
+    spacing: float = 300e-6
+    neighbours: int = 4
+
+
+METHODS = ("icp", "cpd")
+
+
+@dataclass(frozen=True)
 class RegistrationConfig:
-    """curvature_correction: run eq. 3; chamfer_crop: None, a radius [m] or "auto"."""
+    """curvature_correction: run eq. 3; method: "icp" or "cpd" for step 4; chamfer_crop:
+    None, a radius [m] or "auto"."""
 
     curvature_correction: bool = True
     icp: ICPConfig = field(default_factory=ICPConfig)
     chamfer_crop: str | float | None = "auto"
+    method: str = "icp"
+    cpd: CPDConfig = field(default_factory=CPDConfig)
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise InvalidCloudError(f"method: expected one of {list(METHODS)}, got "
+                                    f"{self.method!r}")
+
+
+@dataclass(frozen=True)
+class NonrigidMap:
+    """The CPD deformation as applied: nodes (K, 3) [m] (the downsampled aligned cloud, target
+    frame), displacement (K, 3) [m], neighbours k of the transfer."""
+
+    nodes: np.ndarray
+    displacement: np.ndarray
+    neighbours: int
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        return transfer_displacements(points, self.nodes, self.displacement, self.neighbours)
 
 
 @dataclass(frozen=True)
@@ -102,7 +146,9 @@ class PipelineResult:
     """Everything the pipeline made. Clouds are (N, 3) [m]: ``raw`` (source as given),
     ``corrected`` (after CC; = raw without CC), ``aligned`` (after the initial alignment, target
     frame), ``registered`` (after ICP, target frame). T_target_source maps ``corrected`` points
-    into the target frame; ``map_points`` applies CC and then T_target_source."""
+    into the target frame; ``map_points`` applies CC, T_target_source and (CPD) the
+    nonrigid displacements. With method "cpd", ``icp`` is None, T_target_source the initial
+    alignment, ``cpd`` the CPD run and ``nonrigid`` its deformation."""
 
     config: RegistrationConfig
     sphere_source: Sphere
@@ -115,19 +161,23 @@ class PipelineResult:
     registered: np.ndarray
     T_init: np.ndarray
     T_target_source: np.ndarray
-    icp: RegistrationResult
+    icp: RegistrationResult | None
     landmarks_registered: Landmarks
     fiducials_registered: np.ndarray | None
     mfme: float | None
     chamfer: float
     timings_s: dict
+    cpd: NonrigidResult | None = None
+    nonrigid: NonrigidMap | None = None
 
     def map_points(self, points) -> np.ndarray:
-        """Source-frame points (N, 3) [m] -> target frame, through CC (if on) and the ICP pose."""
+        """Source-frame points (N, 3) [m] -> target frame, through CC (if on), the pose and
+        (CPD) the nonrigid displacements."""
         p = as_points(points, "map_points")
         if self.curvature_map is not None:
             p = self.curvature_map(p)
-        return transform_points(self.T_target_source, p)
+        p = transform_points(self.T_target_source, p)
+        return p if self.nonrigid is None else self.nonrigid(p)
 
 
 class _Clock:
@@ -161,22 +211,44 @@ def register(source: SurfaceCloud, target: SurfaceCloud,
     lm_cc = Landmarks.from_array(extra[:2])
     T_init = initial_alignment(corrected, lm_cc, target.landmarks, sphere_cc, sphere_tgt)
     clock.lap("initial_alignment")
-    # 4. fine registration (eq. 6)
-    icp = icp_point_to_plane(corrected, target.points, T_init=T_init, **vars(config.icp))
-    clock.lap("icp")
+    # 4. fine registration: ICP (eq. 6) or nonrigid CPD
+    aligned = transform_points(T_init, corrected)
+    icp = cpd = nonrigid = None
+    if config.method == "icp":
+        icp = icp_point_to_plane(corrected, target.points, T_init=T_init, **vars(config.icp))
+        T, deform = icp.T, None
+    else:
+        cpd, nonrigid = _cpd(aligned, target.points, config.cpd)
+        T, deform = T_init, nonrigid
+    clock.lap(config.method)
     # 5. metrics (eqs. 7–8)
-    registered = transform_points(icp.T, corrected)
-    fid = transform_points(icp.T, extra[2:]) if source.fiducials is not None else None
+    registered = _moved(corrected, T, deform)
+    fid = _moved(extra[2:], T, deform) if source.fiducials is not None else None
     error = mfme(fid, target.fiducials) if fid is not None and target.fiducials is not None else None
     cd = chamfer_distance(registered, target.points, config.chamfer_crop,
                           axis_xy=target.landmarks.fovea[:2])
     clock.lap("metrics")
+    lm = Landmarks.from_array(_moved(extra[:2], T, deform))
     return PipelineResult(
         config=config, sphere_source=sphere_src, sphere_target=sphere_tgt,
         sphere_corrected=sphere_cc, curvature_map=cmap, raw=source.points, corrected=corrected,
-        aligned=transform_points(T_init, corrected), registered=registered, T_init=T_init,
-        T_target_source=icp.T, icp=icp, landmarks_registered=lm_cc.transformed(icp.T),
-        fiducials_registered=fid, mfme=error, chamfer=cd, timings_s=clock.times)
+        aligned=aligned, registered=registered, T_init=T_init, T_target_source=T, icp=icp,
+        landmarks_registered=lm, fiducials_registered=fid, mfme=error, chamfer=cd,
+        timings_s=clock.times, cpd=cpd, nonrigid=nonrigid)
+
+
+def _cpd(aligned: np.ndarray, target: np.ndarray, cfg: CPDConfig):
+    """CPD of the aligned cloud downsampled to cfg.spacing onto the target (seed 000)."""
+    nodes = voxel_downsample(aligned, cfg.spacing)
+    res = cpd_nonrigid(nodes, target, cfg.alpha, cfg.beta, max_iterations=cfg.max_iterations,
+                       tolerance=cfg.tolerance, w=cfg.w)
+    return res, NonrigidMap(nodes, res.displacement, min(cfg.neighbours, len(nodes)))
+
+
+def _moved(points: np.ndarray, T: np.ndarray, deform: NonrigidMap | None) -> np.ndarray:
+    """Corrected-frame points (N, 3) through the pose T and the nonrigid deformation."""
+    p = transform_points(T, points)
+    return p if deform is None else deform(p)
 
 
 def _deform(cmap: CurvatureMap | None, source: SurfaceCloud):

@@ -142,10 +142,17 @@ def _run_table(f: dict) -> Table:
 
 
 @app.command()
-def sweep(trajectory: str = typer.Option("T1,T2", help="Trajectories."),
-          spacing: str = typer.Option("S1,S2,S3", help="Spacings."),
-          eye: str = typer.Option(",".join(EYES), help="Eyes."),
-          cc: str = typer.Option("off,on", help="Curvature correction off, on or both."),
+def sweep(trajectory: str = typer.Option(None, help="Trajectories [default: T1,T2; with "
+                                                     "--alpha T1]."),
+          spacing: str = typer.Option(None, help="Spacings [default: S1,S2,S3; with --alpha "
+                                                 "S1]."),
+          eye: str = typer.Option(None, help="Eyes [default: model_eye,porcine; with --alpha "
+                                             "model_eye]."),
+          cc: str = typer.Option(None, help="Curvature correction off, on or both [default: "
+                                            "off,on; with --alpha off]."),
+          alpha: str = typer.Option(None, help="Fig. 8: CPD at these alphas (per µm², e.g. "
+                                               "2,0.0003,0.00005; [x,y,z] per axis) beside "
+                                               "CC + ICP."),
           out: Path = typer.Option(Path("runs/sweep"), help="Output folder."),
           seed: int = typer.Option(None, help="Override every scenario's seed."),
           rerun: str = typer.Option("off", help="Rerun recordings: save, spawn or off."),
@@ -168,10 +175,16 @@ def sweep(trajectory: str = typer.Option("T1,T2", help="Trajectories."),
         _study(scenario, vary, set_, repeats, seed, out)
         return
 
-    flt = SweepFilter(_choices(trajectory, ("T1", "T2"), "--trajectory"),
-                      _choices(spacing, ("S1", "S2", "S3"), "--spacing"),
-                      _choices(eye, EYES, "--eye"),
-                      tuple(v == "on" for v in _choices(cc, ("off", "on"), "--cc")))
+    fig8 = alpha is not None
+    flt = SweepFilter(
+        _choices(trajectory or ("T1" if fig8 else "T1,T2"), ("T1", "T2"), "--trajectory"),
+        _choices(spacing or ("S1" if fig8 else "S1,S2,S3"), ("S1", "S2", "S3"), "--spacing"),
+        _choices(eye or ("model_eye" if fig8 else ",".join(EYES)), EYES, "--eye"),
+        tuple(v == "on" for v in _choices(cc or ("off" if fig8 else "off,on"), ("off", "on"),
+                                          "--cc")))
+    if fig8:
+        _fig8(alpha, flt, seed, out)
+        return
     runs = plan_runs(flt, seed)
     with Progress(console=console) as bar:
         task = bar.add_task("sweep", total=len(runs))
@@ -181,6 +194,32 @@ def sweep(trajectory: str = typer.Option("T1,T2", help="Trajectories."),
     report = write_report(out)
     failed = [r["run"] for r in rows if r["status"] != "ok"]
     console.print(f"{len(rows)} runs, {len(failed)} not ok; report: {report}")
+
+
+def _fig8(alpha: str, flt, seed: int | None, out: Path) -> None:
+    from rich.progress import Progress
+
+    from .alpha_sweep import plan_alpha, run_alpha, write_alpha_report
+    from .study import parse_assignment
+    from .sweep import SweepFilter, plan_runs
+
+    _, alphas = parse_assignment(f"alpha={alpha}", many=True)
+    if len(flt.cc) != 1:
+        raise typer.BadParameter("with --alpha, expected --cc off or --cc on (one value)",
+                                 param_hint="--cc")
+    scenarios = {}
+    for name, scn in plan_runs(SweepFilter(flt.trajectories, flt.spacings, flt.eyes, (True,)),
+                               seed):
+        scenarios.setdefault(name.rsplit("_", 1)[0], scn)
+    runs = plan_alpha(list(scenarios.items()), alphas, flt.cc[0])   # every value checked
+    with Progress(console=console) as bar:
+        task = bar.add_task("alpha", total=len(runs))
+        rows = run_alpha(runs, out,
+                         progress=lambda i, name: bar.update(task, completed=i, description=name))
+        bar.update(task, completed=len(runs))
+    report = write_alpha_report(out, rows)
+    failed = sum(r["status"] != "ok" for r in rows)
+    console.print(f"{len(rows)} runs, {failed} not ok; report: {report}")
 
 
 def _study(scenario: Path | None, vary: str | None, fixed: list[str], repeats: int,

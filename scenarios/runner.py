@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from octreg import (ICPConfig, Landmarks, PipelineResult, RegistrationConfig, SurfaceCloud,
-                    nearest_distances, overlap_radius, register, to_zup)
+from octreg import (CPDConfig, ICPConfig, Landmarks, PipelineResult, RegistrationConfig,
+                    SurfaceCloud, fit_sphere, nearest_distances, overlap_radius, register, to_zup)
 
 from sim.eye_model import retina_mesh
 
@@ -25,6 +25,8 @@ from .evaluation import true_fiducial_tre
 from .io import versions
 from .record import NullRecorder
 from .schema import Scenario
+
+LEFT_BEHIND = 100e-6     # [m] a registered OCT point this far from every iiOCT point
 
 
 @dataclass(frozen=True)
@@ -37,6 +39,7 @@ class RunOutput:
     distances: np.ndarray
     in_crop: np.ndarray
     result: PipelineResult
+    target_points: np.ndarray
 
 
 def run(scn: Scenario, acquirer: Acquirer | None = None, recorder=None) -> RunOutput:
@@ -52,18 +55,23 @@ def run(scn: Scenario, acquirer: Acquirer | None = None, recorder=None) -> RunOu
     res = register(source, target, pipeline_config(scn))
     distances, in_crop = _distances(res, target)
     figures = _figures(scn, res, oct_cloud, target_cloud, acquirer, acquisition_s, sim_s)
+    figures |= _shape_figures(res, distances, in_crop)
     _record(recorder, acquirer, scn, oct_cloud, target_cloud, res, distances)
-    return RunOutput(figures, distances, in_crop, res)
+    return RunOutput(figures, distances, in_crop, res, target.points)
 
 
 def pipeline_config(scn: Scenario) -> RegistrationConfig:
     """The octreg configuration of a scenario, in SI."""
-    icp = scn.pipeline.icp
+    icp, cpd = scn.pipeline.icp, scn.pipeline.cpd
     coarse = None if icp.coarse_distance_um is None else icp.coarse_distance_um * 1e-6
+    alpha = cpd.alpha_per_um2           # µm^-2 -> m^-2: alpha sigma^2 is dimensionless
+    alpha = alpha * 1e12 if isinstance(alpha, float) else tuple(a * 1e12 for a in alpha)
     return RegistrationConfig(
-        curvature_correction=scn.pipeline.curvature_correction,
+        curvature_correction=scn.pipeline.curvature_correction, method=scn.pipeline.method,
         icp=ICPConfig(max_distance=icp.max_distance_um * 1e-6, max_iterations=icp.max_iterations,
-                      relative_rmse=icp.relative_rmse, coarse_distance=coarse))
+                      relative_rmse=icp.relative_rmse, coarse_distance=coarse),
+        cpd=CPDConfig(alpha=alpha, beta=cpd.beta_um * 1e-6, w=cpd.w,
+                      spacing=cpd.spacing_um * 1e-6, max_iterations=cpd.max_iterations))
 
 
 def _annotate(scn, oct_cloud: OctCloud, target: IioctCloud, acquirer, rngs):
@@ -110,12 +118,47 @@ def _figures(scn, res, oct_cloud, target, acquirer, acquisition_s, sim_s) -> dic
         "n_iioct_dropouts": int((~target.valid).sum()),
         "n_oct_points": int(len(oct_cloud.points)),
         "acquisition_time_s": acquisition_s,
-        "icp": {"fitness": res.icp.fitness, "rmse_um": res.icp.rmse * 1e6,
-                "iterations": res.icp.iterations, "condition_number": res.icp.condition_number,
-                "status": res.icp.status},
+        "method": res.config.method,
+        "icp": _icp_figures(res),
+        "cpd": _cpd_figures(res),
         "timings_s": {"simulation": sim_s, **res.timings_s},
         "versions": versions(),
     }
+
+
+def _icp_figures(res: PipelineResult) -> dict:
+    """ICP outcome; for a CPD run only its status."""
+    if res.icp is None:
+        return {"status": "ok"}
+    return {"fitness": res.icp.fitness, "rmse_um": res.icp.rmse * 1e6,
+            "iterations": res.icp.iterations, "condition_number": res.icp.condition_number,
+            "status": res.icp.status}
+
+
+def _shape_figures(res: PipelineResult, distances: np.ndarray, in_crop: np.ndarray) -> dict:
+    """What Fig. 8 of seed 000 shows of a registration: the curvature left (sphere radius of
+    the registered cloud) and the share of registered points inside the Chamfer crop left
+    behind, farther than LEFT_BEHIND from every iiOCT point."""
+    inside = distances[in_crop]
+    return {"radius_registered_mm": fit_sphere(res.registered).radius * 1e3,
+            "left_behind_share": float(np.mean(inside > LEFT_BEHIND)) if len(inside) else
+            float("nan")}
+
+
+def _cpd_figures(res: PipelineResult) -> dict | None:
+    """CPD outcome: iterations, convergence, final sigma, nodes, largest displacement, and the
+    discontinuities of Fig. 8c: the 99th percentile over the nodes of the displacement
+    difference to the nearest node (a smooth field: small; nodes left behind: up to the
+    whole correction)."""
+    if res.cpd is None:
+        return None
+    nodes, d = res.nonrigid.nodes, res.cpd.displacement
+    _, nearest = cKDTree(nodes).query(nodes, k=2)
+    jump = np.linalg.norm(d - d[nearest[:, 1]], axis=1)
+    return {"iterations": res.cpd.iterations, "converged": res.cpd.converged,
+            "sigma_um": float(np.sqrt(res.cpd.sigma2)) * 1e6, "n_nodes": int(len(nodes)),
+            "max_displacement_um": float(np.linalg.norm(d, axis=1).max()) * 1e6,
+            "jump_um_p99": float(np.percentile(jump, 99)) * 1e6}
 
 
 def _record(rec, acquirer, scn, oct_cloud, target, res, distances) -> None:

@@ -55,10 +55,26 @@ class IcpSection(_Strict):
     coarse_distance_um: float | None = Field(80.0, gt=0.0)
 
 
+class CpdSection(_Strict):
+    """Seed 000's CPD. It gives alpha without a unit and no beta; pycpd's defaults with the
+    clouds in µm reproduce all three findings of its Fig. 8 (alpha = 2 leaves the curvature,
+    0.0003 is best, 0.00005 leaves uncorrected points), with the clouds in mm alpha = 2
+    already bends the cloud fully. So alpha is per µm² (0.0003 µm^-2 = 3e8 m^-2) and beta 2 µm:
+    at the 300 µm node spacing the kernel is the identity and alpha alone holds each node back.
+    A list [x, y, z] weights each axis (the lateral-penalised variant)."""
+
+    alpha_per_um2: float | tuple[float, float, float] = 0.0003
+    beta_um: float = Field(2.0, gt=0.0)
+    w: float = Field(0.0, ge=0.0, lt=1.0)
+    spacing_um: float = Field(300.0, gt=0.0)
+    max_iterations: int = Field(100, ge=1)
+
+
 class PipelineSection(_Strict):
     curvature_correction: bool = True
-    method: Literal["icp"] = "icp"
+    method: Literal["icp", "cpd"] = "icp"
     icp: IcpSection = IcpSection()
+    cpd: CpdSection = CpdSection()
 
 
 class Scenario(_Strict):

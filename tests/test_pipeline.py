@@ -69,3 +69,45 @@ def test_surface_cloud_validates():
         SurfaceCloud(np.zeros((20, 3)), None)
     with pytest.raises(InvalidCloudError, match="at least 10"):
         SurfaceCloud(np.zeros((5, 3)), Landmarks(np.zeros(3), np.ones(3)))
+
+
+def _cpd_config(alpha, beta=2e-6, cc=False):
+    from octreg import CPDConfig
+    return RegistrationConfig(curvature_correction=cc, method="cpd",
+                              cpd=CPDConfig(alpha=alpha, beta=beta))
+
+
+@pytest.fixture(scope="module")
+def cpd_runs():
+    """Seed 000's Fig. 8 on the analytic model eye: CPD in place of CC, alpha per µm² read
+    in m^-2 (x 1e12), beta 2 µm."""
+    pair = make_pair(preset("model_eye"), np.random.default_rng(7), SETTINGS)
+    src, tgt = _clouds(pair)
+    return pair, {a: register(src, tgt, _cpd_config(a * 1e12)) for a in (2.0, 0.00005)}
+
+
+def test_cpd_method_moves_every_point_and_the_fiducials(cpd_runs):
+    pair, r = cpd_runs
+    res = r[0.00005]
+    assert res.icp is None and res.cpd.iterations >= 1 and "cpd" in res.timings_s
+    assert res.registered.shape == res.raw.shape
+    np.testing.assert_allclose(res.registered, res.map_points(res.raw), atol=1e-12)
+    np.testing.assert_allclose(res.fiducials_registered, res.map_points(pair.source.fiducials),
+                               atol=1e-12)
+    np.testing.assert_array_equal(res.T_target_source, res.T_init)
+    assert len(res.nonrigid.nodes) < 0.2 * len(res.raw)           # 300 µm nodes
+
+
+def test_cpd_coherence_decides_the_curvature(cpd_runs):
+    """Fig. 8: alpha = 2 cannot change the curvature, a small alpha can."""
+    from octreg import fit_sphere
+    pair, r = cpd_runs
+    stiff, loose = r[2.0], r[0.00005]
+    assert fit_sphere(stiff.registered).radius > 1.8 * pair.truth.radius
+    assert abs(fit_sphere(loose.registered).radius - pair.truth.radius) < 0.1 * pair.truth.radius
+    assert loose.chamfer < 0.5 * stiff.chamfer
+
+
+def test_unknown_method_is_refused():
+    with pytest.raises(InvalidCloudError, match="method: expected one of"):
+        RegistrationConfig(method="bcpd")
