@@ -19,7 +19,8 @@ import numpy as np
 
 from octreg import NeedleNotFoundError, ThresholdTipDetector, calibration_positions, locate_tip
 from sim.calib_render import CalibCScan, render_calibration
-from sim.calib_scene import CalibScene, build_calibration_scene, encoder_tip, image_at
+from sim.calib_scene import (CalibScene, CalibSceneSpec, build_calibration_scene, encoder_tip,
+                             image_at)
 from sim.calib_truth import TipTruth, tip_truth
 from sim.motion import servo_to
 
@@ -57,9 +58,10 @@ class Rig:
     def __init__(self, scn: CalibrationScenario):
         self.scn = scn
         s = scn.scanner
+        spec = CalibSceneSpec(scan_law=s.scan_law, scan_length=s.scan_length_mm * 1e-3)
         self.scene: CalibScene = build_calibration_scene(
-            scn.target.name, n_fast=s.grid[0], n_depth=s.grid[1], n_slow=s.grid[2],
-            scan_law=s.scan_law, scan_length=s.scan_length_mm * 1e-3, snr_db=s.snr_db)
+            scn.target.name, spec, n_fast=s.grid[0], n_depth=s.grid[1], n_slow=s.grid[2],
+            snr_db=s.snr_db)
         self.rng = streams(scn.seed)
         self.detector = ThresholdTipDetector(threshold=scn.tips.threshold,
                                              layers=scn.tips.layers,

@@ -36,7 +36,7 @@ from .calib_retina import RPE_DEPTH, RetinaPatchSpec, patch_mesh
 from .errors import UnknownNameError
 from .eye_model import GROUP_RETINA, add_mesh
 from .motion import ServoResult, servo_to
-from .oct_spec import ScannerSpec
+from .oct_spec import OctError, ScannerSpec
 from .robots import sher
 from .robots.base import Rig, compose
 from .scene import scene_root
@@ -159,6 +159,12 @@ def build_calibration_scene(target: str = "board", spec: CalibSceneSpec | None =
         raise UnknownNameError(f"unknown calibration target {target!r}; expected one of "
                                f"{list(TARGETS)}")
     spec = CalibSceneSpec() if spec is None else spec
+    placed = sorted({"scan_law", "scan_length", "zero_delay", "surface_depth",
+                     "T_world_scanner"} & set(scanner_overrides))
+    if placed:
+        raise OctError(f"build_calibration_scene: expected {placed} in the CalibSceneSpec "
+                       f"(they place the scanner over the target), got them as scanner "
+                       f"overrides")
     T_world_target = _target_pose(spec)
     scanner = calibration_scanner(spec, **scanner_overrides)
     q_home = np.array([0.0, 0.0, 0.0, TOOL_ROLL, spec.tool_tilt])

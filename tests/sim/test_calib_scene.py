@@ -287,3 +287,16 @@ def test_beams_bend_by_snell_at_the_ilm(radius):
     assert (sin_air.max() > 0.05) == (radius < 1)                    # the cup tilts the ILM
     np.testing.assert_allclose(tissue.opl0.ravel(), np.linalg.norm(
         tissue.origin.reshape(-1, 3) - air.origin.reshape(-1, 3), axis=1), atol=1e-12)
+
+
+def test_scanner_placement_goes_through_the_scene_spec():
+    """A fan length passed as a scanner override would leave the pivot where it was."""
+    from sim.calib_scene import CalibSceneSpec, build_calibration_scene
+    from sim.oct_spec import OctError
+
+    with pytest.raises(OctError, match="CalibSceneSpec"):
+        build_calibration_scene("board", scan_length=10e-3)
+    scene = build_calibration_scene("board", CalibSceneSpec(scan_length=20e-3), n_fast=64,
+                                    n_slow=64, n_depth=128)
+    pivot = scene.scanner.T_world_scanner[:3, 3]
+    assert pivot[2] - scene.T_world_target[2, 3] == pytest.approx(20e-3)
