@@ -5,6 +5,8 @@ points). eyesim's ``cpd_nonrigid`` beside the exact dense float64 algorithm (pyc
 equations, written out below), pycpd and probreg, each in its own process, all in one run:
 wall time, peak memory, and agreement (max |difference| of the transformed points) with the
 exact algorithm. Then the alpha sweep of Fig. 8 and the 4-NN transfer to the dense OCT cloud.
+One row runs the lateral-penalised variant (alpha_x = alpha_y = LATERAL_RATIO alpha_z) against
+the exact algorithm with the same per-axis alpha.
 
     .venv/bin/python bench/bench_cpd.py [--repeats 7] [--skip-pycpd] [--skip-probreg]
 
@@ -38,6 +40,7 @@ R_OCT = 20.6e-3                       # apparent OCT radius before CC (seed 000)
 BETA, TOLERANCE = 2e-3, 1e-9          # [m], [m^2]
 ALPHAS_MM = (2.0, 0.0003, 0.00005)    # Fig. 8, coordinates in mm
 MAIN_ALPHA_MM = 0.0003                # seed 000's choice for the model eye (Fig. 8b)
+LATERAL_RATIO = 1e8                   # alpha_xy / alpha_z of the lateral-penalised row
 
 
 def _grid(half: float, nx: int, ny: int) -> np.ndarray:
@@ -67,7 +70,7 @@ def _oct(eye, xy: np.ndarray) -> np.ndarray:
 def dense_reference(Y, X, alpha, beta=BETA, max_iterations=100, tolerance=TOLERANCE, w=0.0):
     """The exact algorithm: pycpd's DeformableRegistration equations in float64, the M x N
     probabilities formed in chunks of targets (bounded memory), distances by one product
-    about the target's mean (CPD is translation invariant)."""
+    about the target's mean (CPD is translation invariant); alpha a scalar or one per axis."""
     origin = X.mean(axis=0)
     Y, X = Y - origin, X - origin
     M, N = len(Y), len(X)
@@ -86,7 +89,12 @@ def dense_reference(Y, X, alpha, beta=BETA, max_iterations=100, tolerance=TOLERA
             p1 += P.sum(axis=1)
             px += P @ X[a:a + 4096]
             pt1[a:a + 4096] = P.sum(axis=0)
-        W = np.linalg.solve(p1[:, None] * G + alpha * sigma2 * np.eye(M), px - p1[:, None] * Y)
+        B = px - p1[:, None] * Y
+        if np.ndim(alpha) == 0:
+            W = np.linalg.solve(p1[:, None] * G + alpha * sigma2 * np.eye(M), B)
+        else:                                        # the columns of W decouple
+            W = np.column_stack([np.linalg.solve(p1[:, None] * G + a * sigma2 * np.eye(M),
+                                                 B[:, d]) for d, a in enumerate(alpha)])
         T = Y + G @ W
         new = (pt1 @ xx - 2 * np.sum(T * px) + p1 @ np.sum(T * T, axis=1)) / (p1.sum() * 3)
         new = tolerance / 10 if new <= 0 else new
@@ -109,8 +117,8 @@ def _probreg(Y, X, alpha, iterations):
     return res.transformation.transform(Y), iterations
 
 
-def _ours(Y, X, alpha):
-    r = octreg_cpd.cpd_nonrigid(Y, X, alpha, BETA, tolerance=TOLERANCE)
+def _ours(Y, X, alpha, beta=BETA):
+    r = octreg_cpd.cpd_nonrigid(Y, X, alpha, beta, tolerance=TOLERANCE)
     return r.transformed, r.iterations
 
 
@@ -195,16 +203,33 @@ def main(repeats: int, skip_pycpd: bool, skip_probreg: bool) -> None:
     print(_row(f"eyesim, 3-D voxels (M = {len(V)})", run_isolated(
         "eyesim cpd_nonrigid", V, X, MAIN_ALPHA_MM * 1e6, repeats),
         run_isolated("exact dense float64", V, X, MAIN_ALPHA_MM * 1e6, 1)["T"]))
+    lateral = octreg_cpd.lateral_alpha(MAIN_ALPHA_MM * 1e6, LATERAL_RATIO)
+    lateral_ref = run_isolated("exact dense float64", Y, X, lateral, 1)
+    print(_row(f"eyesim, alpha_xy = {LATERAL_RATIO:g} alpha_z",
+               run_isolated("eyesim cpd_nonrigid", Y, X, lateral, repeats), lateral_ref["T"]))
+    um = (MAIN_ALPHA_MM * 1e12, 2e-6)          # the same numbers read per µm² and in µm
+    print(_row("eyesim, alpha/beta read in µm", run_isolated(
+        "eyesim cpd_nonrigid", Y, X, um[0], repeats, (um[1],)),
+        run_isolated("exact dense float64", Y, X, um[0], 1, (um[1],))["T"]))
     print("(exact: the dense algorithm in this file; pycpd and probreg once each, probreg with "
           "the exact run's iteration count; its G is float32, which the M-step's "
           "(diag(P1) G + alpha sigma^2 I) amplifies at small alpha: it agrees to nm at alpha "
-          "2 mm^-2; RSS: peak of the method's process, growth: over its runs; last row: the "
+          "2 mm^-2; RSS: peak of the method's process, growth: over its runs; voxel row: the "
           "dense OCT voxel-downsampled to 300 µm (a curved surface in 3-D voxels) against its "
-          "own exact run)")
+          "own exact run; last row: alpha (x, y, z) = "
+          f"({lateral[0]:g}, {lateral[1]:g}, {lateral[2]:g}) m^-2 against its own exact run; "
+          f"µm row: alpha {um[0]:g} m^-2, beta {um[1] * 1e6:g} µm, the scenarios' reading of "
+          "seed 000 (G = I, the diagonal M-step)")
+    print("max |displacement| (x, y, z) of the exact runs [mm]: alpha isotropic "
+          f"{_axis_max(ref['T'] - Y)}, lateral-penalised {_axis_max(lateral_ref['T'] - Y)}")
     sweep(Y, ours, refs)
     transfer(Y, dense, X)
     print(f"anchors: <= 0.5 s and <= 1 GiB here; seed 000 CPD 7.9-63.2 s (i5 laptop); "
           f"load now {os.getloadavg()[0]:.2f}")
+
+
+def _axis_max(displacement: np.ndarray) -> str:
+    return "(" + ", ".join(f"{v * 1e3:.3f}" for v in np.abs(displacement).max(axis=0)) + ")"
 
 
 def sweep(Y, ours: dict, refs: dict) -> None:

@@ -93,70 +93,83 @@ def make_tiles(X: np.ndarray) -> Tiles:
 def expectation(T: np.ndarray, tiles: Tiles, sigma2: float, w: float,
                 n_target: int) -> Moments:
     """E-step sums for (M, 3) centroids T [m] over the tiled target (module docstring)."""
-    M = len(T)
+    M, n = len(T), tiles.basis.shape[1]
     c = (2 * np.pi * sigma2) ** 1.5 * w / (1 - w) * M / n_target
     f = -np.log2(np.e) / (2 * sigma2)               # exp(-d^2 / (2 sigma^2)) = exp2(f d^2)
     g = np.zeros((5, M + 1))                         # exponent f |x - t|^2 = g_t . [1, x, |x|^2]
     g[:, :M] = np.vstack([f * np.sum(T * T, axis=1), -2 * f * T.T, np.full(M, f)])
     g[0, M] = _EXPONENT_FLOOR                        # column M: padding, 2^-100 per entry
     acc, pairs = np.zeros((5, M + 1)), 0             # sum_n P_mn [1, x_n, |x_n|^2]
+    Tq = np.vstack([-2 * T.T, np.sum(T * T, axis=1)])     # [o, 1] . Tq = |t - o|^2 - |o|^2
     for first in range(0, len(tiles.radii), _TILE_BATCH):
         batch = slice(first, first + _TILE_BATCH)
-        idx, far = _candidates(T, tiles, batch, sigma2)
-        width = np.sum(idx < M, axis=1)
-        floor = f * (far + tiles.radii[batch]) ** 2 < _EXPONENT_FLOOR
-        for k in _groups(width, tiles.basis.shape[1]):
-            m, t = int(width[k].max()), slice(first + k.start, first + k.stop)
-            full = m == M and width[k].min() == M
-            G = g[:, :M] if full else g[:, idx[k, :m]].transpose(1, 0, 2)
-            coef = (tiles.shift[t].transpose(0, 2, 1) @ G).astype(np.float32)
+        idx, width, far = _candidates(Tq, tiles, batch, sigma2)
+        floor = (f * (far + tiles.radii[batch]) ** 2 < _EXPONENT_FLOOR).tolist()
+        for k, m, full in _groups(width.tolist(), n, M):
+            t = slice(first + k.start, first + k.stop)
+            cols = None if full else idx[k, :m]
             exact = (T, idx[k, :m], tiles.centres[t], tiles.radii[t], sigma2, c)
-            sums = tiles.shift[t] @ _tile_sums(coef, tiles.basis[t], tiles.basis_t[t],
-                                               bool(floor[k].any()), exact)
-            if full:
-                acc[:, :M] += sums.sum(axis=0)
-            else:
-                for row in range(5):
-                    acc[row] += np.bincount(idx[k, :m].ravel(), sums[:, row].ravel(),
-                                            minlength=M + 1)
-        pairs += int(width.sum()) * tiles.basis.shape[1]
+            S = _tile_sums(_coefficients(g, tiles.shift[t], cols), tiles.basis[t],
+                           tiles.basis_t[t], any(floor[k]), exact)
+            # the shift to the origin is float64; cast first (numpy's mixed-type matmul is slow)
+            _accumulate(acc, tiles.shift[t], S.astype(np.float64), cols)
+        pairs += int(width.sum()) * n
     p1, px = acc[0, :M], acc[1:4, :M].T
     s2 = acc[4, :M] - 2 * np.sum(T * px, axis=1) + p1 * np.sum(T * T, axis=1)
     return Moments(p1, px - p1[:, None] * T, s2, pairs)
 
 
-def _candidates(T: np.ndarray, tiles: Tiles, batch: slice, sigma2: float):
-    """(B, W) indices of the centroids that can matter to each tile of the batch, padded with
-    len(T), and a bound of their distance to the tile's centre o [m]: each t with
-    |x - t|^2 <= d_0(x)^2 + 2 sigma^2 ln(1/_TRUNCATION) for a point x of the ball (o, rho),
-    d_0 its nearest centroid, lies within
+def _coefficients(g: np.ndarray, shift: np.ndarray, cols) -> np.ndarray:
+    """(B, 5, m) float32 exponent coefficients on each tile's basis b (A^T g_t, A = shift) of
+    the centroids ``cols`` (B, m) of B tiles, or of all M when cols is None."""
+    G = g[:, :-1] if cols is None else np.take(g, cols, axis=1).transpose(1, 0, 2)
+    return (shift.transpose(0, 2, 1) @ G).astype(np.float32)
+
+
+def _accumulate(acc: np.ndarray, shift: np.ndarray, S: np.ndarray, cols) -> None:
+    """Add the (B, 5, m) tile sums S (tile bases) of the centroids ``cols`` (B, m; None: all M)
+    to the (5, M + 1) sums about the origin ``acc`` (column M collects the padding)."""
+    M = acc.shape[1] - 1
+    if cols is None:                                 # one product: sum_t A_t S_t
+        acc[:, :M] += shift.transpose(1, 0, 2).reshape(5, -1) @ S.reshape(-1, M)
+    else:
+        bins = cols[:, None, :] + (M + 1) * np.arange(5)[:, None]
+        acc += np.bincount(bins.ravel(), (shift @ S).ravel(),
+                           minlength=5 * (M + 1)).reshape(5, M + 1)
+
+
+def _candidates(Tq: np.ndarray, tiles: Tiles, batch: slice, sigma2: float):
+    """Centroids that can matter to each tile of the batch, from Tq = [-2 T^T; |t|^2] (4, M):
+    (B, W) indices padded with M, their (B,) counts and a bound of their distance to the
+    tile's centre o [m]. Each t with |x - t|^2 <= d_0(x)^2 + 2 sigma^2 ln(1/_TRUNCATION) for a
+    point x of the ball (o, rho), d_0 its nearest centroid, lies within
     reach = rho + sqrt((min_m |t_m - o| + rho)^2 + 2 sigma^2 ln(1/_TRUNCATION)) of o."""
     o, rho = tiles.centres[batch], tiles.radii[batch]
-    oo = np.sum(o * o, axis=1)
-    e = np.column_stack([o, np.ones(len(o))]) @ np.vstack([-2 * T.T, np.sum(T * T, axis=1)])
-    near = np.sqrt(np.maximum(e.min(axis=1) + oo, 0.0))        # e = |t - o|^2 - |o|^2
+    M, oo = Tq.shape[1], np.sum(o * o, axis=1)
+    e = np.column_stack([o, np.ones(len(o))]) @ Tq                 # e = |t - o|^2 - |o|^2
+    near = np.sqrt(np.maximum(e.min(axis=1) + oo, 0.0))
     reach = rho + np.sqrt((near + rho) ** 2 + 2 * sigma2 * np.log(1 / _TRUNCATION))
     keep = e <= (reach ** 2 - oo)[:, None]
-    counts = keep.sum(axis=1)
+    counts = np.count_nonzero(keep, axis=1)
     far = np.minimum(reach, np.sqrt(np.maximum(e.max(axis=1) + oo, 0.0)))
-    if counts.min() == len(T):
-        return np.broadcast_to(np.arange(len(T)), keep.shape), far
-    tile, src = np.nonzero(keep)
-    idx = np.full((len(o), counts.max()), len(T))
-    idx[tile, np.arange(len(tile)) - (np.cumsum(counts) - counts)[tile]] = src
-    return idx, far
+    every = np.broadcast_to(np.arange(M), keep.shape)
+    if counts.min() == M:
+        return every, counts, far
+    idx = np.full((len(o), counts.max()), M)
+    idx[np.arange(counts.max()) < counts[:, None]] = every[keep]   # both in row-major order
+    return idx, counts, far
 
 
-def _groups(width: np.ndarray, n: int):
-    """Slices of consecutive tiles whose (n x widest) kernel blocks together hold about
-    _BLOCK_ENTRIES entries."""
-    start, widest = 0, 0
+def _groups(width: list, n: int, M: int):
+    """(slice, widest, full) for runs of consecutive tiles whose (n x widest) kernel blocks
+    together hold about _BLOCK_ENTRIES entries; full: every tile of the run meets all M."""
+    start, widest, full = 0, 0, True
     for j, w in enumerate(width):
         if j > start and (j - start + 1) * n * max(widest, w) > _BLOCK_ENTRIES:
-            yield slice(start, j)
-            start, widest = j, 0
-        widest = max(widest, w)
-    yield slice(start, len(width))
+            yield slice(start, j), widest, full
+            start, widest, full = j, 0, True
+        widest, full = max(widest, w), full and w == M
+    yield slice(start, len(width)), widest, full
 
 
 def _tile_sums(coef, basis, basis_t, floor: bool, exact) -> np.ndarray:

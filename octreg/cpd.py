@@ -18,6 +18,18 @@ Seed 000 runs CPD on the OCT cloud downsampled to 300 µm (``voxel_downsample``)
 dense cloud by the distance-weighted displacements of its 4 nearest downsampled points
 (``transfer_displacements``).
 
+Lateral-penalised CPD (seed 000's proposed deformation prior): alpha may be one value or one
+per axis, (alpha_x, alpha_y, alpha_z). The M-step's three coordinates decouple,
+(diag(P1) G + alpha_d sigma^2 I) W_d = (P X - diag(P1) Y)_d, so each column of W is solved with
+its own alpha_d (the prior is an independent Gaussian process per coordinate, weighted by
+alpha_d); a large alpha_x = alpha_y with a small alpha_z lets the cloud deform mostly along z
+(depth in the eye frame near the fovea). ``lateral_alpha(alpha_z, ratio)`` builds that vector.
+The prior acts through alpha_d sigma^2 against diag(P1) G, which is small once sigma^2 has
+shrunk, so the ratio has to be large: on seed 000's clouds (bench/bench_cpd.py), alpha_z =
+300 m^-2 with ratio 1e8 brings the largest lateral displacement from 1.1 mm down to 0.1 mm.
+The axes are those of the frame the clouds are given in, so per-axis alpha, unlike a scalar
+one, is not rotation invariant. Equal entries give the scalar result bit for bit.
+
 Units: points [m], beta [m], alpha [m^-2] (alpha sigma^2 is dimensionless, so alpha scales as
 the inverse square of the length unit: pycpd's alpha for coordinates in mm is 1e6 x smaller
 than here), tolerance on |delta sigma^2| [m^2].
@@ -25,18 +37,23 @@ than here), tolerance on |delta sigma^2| [m^2].
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
+from scipy.linalg.lapack import dpstrf
 from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
 
 from ._cpd_estep import Moments, expectation, make_tiles, single_threaded_blas
 from .errors import DegenerateFitError, OctregError
 from .validation import as_points
 
 _KERNEL_TOLERANCE = 1e-12  # residual diagonal of the pivoted Cholesky factor of G
-_RANK_SHARE = 1e-6         # M-step: columns with pivot residual < this x alpha sigma^2 dropped
+_DENSE_KERNEL_POINTS = 4096  # up to this many source points G is factored whole (<= 128 MiB)
+_RANK_SHARE = 1e-6         # M-step: columns with pivot residual < this x min(alpha) sigma^2
+_IDENTITY_KERNEL = 1e-16   # G is taken as I when every off-diagonal entry is below this
 
 
 @dataclass(frozen=True)
@@ -58,23 +75,28 @@ class NonrigidResult:
     pair_fraction: float
 
 
-def cpd_nonrigid(src, tgt, alpha: float, beta: float, max_iterations: int = 100,
-                 tolerance: float = 1e-9, w: float = 0.0) -> NonrigidResult:
+def cpd_nonrigid(src, tgt, alpha: float | Sequence[float], beta: float,
+                 max_iterations: int = 100, tolerance: float = 1e-9,
+                 w: float = 0.0) -> NonrigidResult:
     """Deform (M, 3) ``src`` onto (N, 3) ``tgt`` [m] by nonrigid CPD (Fig. 4 of the paper).
 
-    alpha [m^-2]: regularisation weight (lambda of the paper, pycpd's alpha); beta [m]: width of
-    the coherence kernel G; w in [0, 1): weight of the uniform outlier component; stops after
+    alpha [m^-2]: regularisation weight (lambda of the paper, pycpd's alpha), a positive float
+    or a (3,) sequence (alpha_x, alpha_y, alpha_z) weighting each coordinate of the
+    displacement separately (module docstring; ``lateral_alpha``); beta [m]: width of the
+    coherence kernel G; w in [0, 1): weight of the uniform outlier component; stops after
     max_iterations or when |delta sigma^2| <= tolerance [m^2] (pycpd's test; its default 0.001
     for coordinates in mm is the 1e-9 m^2 here).
     """
     Y = as_points(src, "cpd source")
     X = as_points(tgt, "cpd target")
-    _check_parameters(alpha, beta, max_iterations, tolerance, w)
+    alpha = _alpha_vector(alpha)
+    _check_parameters(beta, max_iterations, tolerance, w)
     origin = X.mean(axis=0)          # CPD is translation invariant; centring helps float32
     Y, X = Y - origin, X - origin
     sigma2 = _initial_sigma2(X, Y)
     with single_threaded_blas():
-        L, pivots = _kernel_factor(Y, float(beta))
+        L, pivots = (None, None) if _kernel_is_identity(Y, float(beta)) else \
+            _kernel_factor(Y, float(beta))
         tiles = make_tiles(X)
         V = np.zeros_like(Y)
         iterations, diff, pairs = 0, np.inf, 0
@@ -82,7 +104,8 @@ def cpd_nonrigid(src, tgt, alpha: float, beta: float, max_iterations: int = 100,
             mom = expectation(Y + V, tiles, sigma2, float(w), len(X))
             # M-step (pycpd): B = P X - diag(P1) Y = s1 + diag(P1) (T - Y), T = Y + V
             B = mom.s1 + mom.p1[:, None] * V
-            V_new = _deformation(L, pivots, mom.p1, B, alpha * sigma2)
+            V_new = (B / (mom.p1[:, None] + alpha * sigma2) if L is None
+                     else _deformation(L, pivots, mom.p1, B, alpha * sigma2))
             new_sigma2 = _updated_sigma2(mom, V_new - V)
             diff, sigma2, V = abs(new_sigma2 - sigma2), max(new_sigma2, 0.0), V_new
             iterations, pairs = iterations + 1, pairs + mom.pairs
@@ -90,7 +113,7 @@ def cpd_nonrigid(src, tgt, alpha: float, beta: float, max_iterations: int = 100,
                 break
     return NonrigidResult(transformed=Y + V + origin, displacement=V, iterations=iterations,
                           sigma2=sigma2, converged=bool(diff <= tolerance or sigma2 == 0.0),
-                          kernel_rank=L.shape[1],
+                          kernel_rank=len(Y) if L is None else L.shape[1],
                           pair_fraction=pairs / (iterations * len(X) * len(Y)))
 
 
@@ -105,10 +128,40 @@ def _is_integer(value) -> bool:
     return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
 
 
-def _check_parameters(alpha, beta, max_iterations, tolerance, w) -> None:
-    for name, value, unit in (("alpha", alpha, "m^-2"), ("beta", beta, "m")):
+def lateral_alpha(alpha_z: float, ratio: float) -> tuple[float, float, float]:
+    """(alpha_x, alpha_y, alpha_z) = (ratio alpha_z, ratio alpha_z, alpha_z) [m^-2] for
+    ``cpd_nonrigid``: lateral displacement penalised ``ratio`` times more than displacement
+    along z (ratio > 1 favours depth; module docstring for how large it has to be)."""
+    for name, value in (("alpha_z", alpha_z), ("ratio", ratio)):
         if not (np.isfinite(_real(value, name)) and value > 0):
-            raise OctregError(f"{name}: expected a positive finite value [{unit}], got {value}")
+            raise OctregError(f"{name}: expected a positive finite value, got {value}")
+    lateral = float(ratio) * float(alpha_z)
+    return (lateral, lateral, float(alpha_z))
+
+
+def _alpha_vector(alpha) -> np.ndarray:
+    """(3,) per-axis alpha [m^-2] from a positive real or a (3,) sequence of them."""
+    try:
+        values = np.asarray(alpha)
+    except ValueError:                               # ragged nesting
+        values = np.empty(0, dtype=object)
+    if values.ndim == 0:
+        if not (np.isfinite(_real(alpha, "alpha")) and alpha > 0):
+            raise OctregError(f"alpha: expected a positive finite value [m^-2] (or three, one "
+                              f"per axis), got {alpha}")
+        return np.full(3, float(alpha))
+    if values.shape != (3,) or values.dtype.kind not in "iuf":
+        raise OctregError(f"alpha: expected a real or a (3,) sequence of reals (alpha_x, "
+                          f"alpha_y, alpha_z) [m^-2], got {alpha!r}")
+    if not (np.all(np.isfinite(values)) and np.all(values > 0)):
+        raise OctregError(f"alpha: expected positive finite values (alpha_x, alpha_y, "
+                          f"alpha_z) [m^-2], got {values.tolist()}")
+    return values.astype(float)
+
+
+def _check_parameters(beta, max_iterations, tolerance, w) -> None:
+    if not (np.isfinite(_real(beta, "beta")) and beta > 0):
+        raise OctregError(f"beta: expected a positive finite value [m], got {beta}")
     if not _is_integer(max_iterations) or max_iterations < 1:
         raise OctregError(f"max_iterations: expected an integer >= 1, got {max_iterations!r}")
     if not (np.isfinite(_real(tolerance, "tolerance")) and tolerance >= 0):
@@ -128,10 +181,41 @@ def _initial_sigma2(X: np.ndarray, Y: np.ndarray) -> float:
     return float(sigma2)
 
 
+def _kernel_is_identity(Y: np.ndarray, beta: float) -> bool:
+    """True when every off-diagonal entry of G is below _IDENTITY_KERNEL (the nearest two
+    source points more than ~8.6 beta apart): then the M-step (diag(P1) G + mu I) W = B is
+    diagonal, W = B / (P1 + mu), and no factor is needed (seed 000's beta = 2 µm against
+    300 µm nodes)."""
+    if len(Y) < 2:
+        return True
+    d = cKDTree(Y).query(Y, k=2)[0][:, 1].min()
+    return bool(np.exp(-d * d / (2.0 * beta * beta)) < _IDENTITY_KERNEL)
+
+
 def _kernel_factor(Y: np.ndarray, beta: float) -> tuple[np.ndarray, np.ndarray]:
-    """(M, k) L with G ~= L L^T by pivoted Cholesky, and the (k,) residual diagonal at each
-    pivot (decreasing: a bound of every entry of G - L_j L_j^T for the first j columns); stops
-    below _KERNEL_TOLERANCE. Columns of G are computed as they are needed."""
+    """(M, k) L with G ~= L L^T by pivoted Cholesky (largest residual first), and the (k,)
+    residual diagonal at each pivot (decreasing: a bound of every entry of G - L_j L_j^T for
+    the first j columns); stops below _KERNEL_TOLERANCE. LAPACK's blocked dpstrf on the whole
+    G up to _DENSE_KERNEL_POINTS source points, else column by column in O(M k) memory."""
+    if len(Y) <= _DENSE_KERNEL_POINTS:
+        return _kernel_factor_dense(Y, beta)
+    return _kernel_factor_columns(Y, beta)
+
+
+def _kernel_factor_dense(Y: np.ndarray, beta: float) -> tuple[np.ndarray, np.ndarray]:
+    """``_kernel_factor`` with G formed whole (M x M float64) and factored by dpstrf."""
+    G = cdist(Y, Y, "sqeuclidean")
+    G *= -1 / (2 * beta ** 2)
+    np.exp(G, out=G)
+    # G is symmetric: its transpose is the Fortran-ordered array dpstrf works on in place
+    c, piv, rank, _ = dpstrf(G.T, tol=_KERNEL_TOLERANCE, lower=1, overwrite_a=1)
+    L = np.empty((len(Y), rank), order="F")         # columns contiguous for the M-step
+    L[piv - 1] = np.tril(c[:, :rank])                # rows back from pivot order
+    return L, np.diag(c)[:rank] ** 2
+
+
+def _kernel_factor_columns(Y: np.ndarray, beta: float) -> tuple[np.ndarray, np.ndarray]:
+    """``_kernel_factor`` computing the columns of G as they are needed."""
     M = len(Y)
     R, pivots = np.empty((min(M, 64), M)), []        # rows of L^T, grown by doubling
     residual = np.ones(M)
@@ -146,20 +230,28 @@ def _kernel_factor(Y: np.ndarray, beta: float) -> tuple[np.ndarray, np.ndarray]:
         pivots.append(residual[p])
         residual -= R[k] ** 2
         residual[p] = 0.0
-    return R[:len(pivots)].T.copy(), np.array(pivots)
+    return np.asfortranarray(R[:len(pivots)].T), np.array(pivots)
 
 
 def _deformation(L: np.ndarray, pivots: np.ndarray, p1: np.ndarray, B: np.ndarray,
-                 mu: float) -> np.ndarray:
-    """G W of the M-step (diag(P1) G + mu I) W = B, B = P X - diag(P1) Y, mu = alpha sigma^2
-    (pycpd's form of eq. (22) of arXiv:0905.2635). With G = L L^T and z = L^T W:
-    W = (B - diag(P1) L z) / mu, so (mu I + L^T diag(P1) L) z = L^T B and G W = L z. Columns
-    whose pivot residual is below _RANK_SHARE mu change G W by < ~1 nm and are left out."""
-    L = L[:, :max(1, int(np.sum(pivots > _RANK_SHARE * mu)))]
+                 mu: np.ndarray) -> np.ndarray:
+    """(M, 3) G W of the M-step (diag(P1) G + mu_d I) W_d = B_d per coordinate d,
+    B = P X - diag(P1) Y, mu = alpha sigma^2 (3,) (pycpd's form of eq. (22) of arXiv:0905.2635;
+    the columns decouple). With G = L L^T and z = L^T W_d: W_d = (B_d - diag(P1) L z) / mu_d,
+    so (mu_d I + L^T diag(P1) L) z = L^T B_d and G W_d = L z. Columns of L whose pivot residual
+    is below _RANK_SHARE min(mu) change G W by < ~1 nm and are left out; coordinates with equal
+    mu share one factorisation."""
+    L = L[:, :max(1, int(np.sum(pivots > _RANK_SHARE * mu.min())))]
     Ls = L * np.sqrt(p1)[:, None]
-    A = Ls.T @ Ls
-    A[np.diag_indices_from(A)] += mu
-    return L @ cho_solve(cho_factor(A, check_finite=False), L.T @ B, check_finite=False)
+    A = Ls.T @ Ls                                    # L^T diag(P1) L, shared by the axes
+    GW, values = np.empty_like(B), np.unique(mu)
+    for i, m in enumerate(values):
+        axes = np.flatnonzero(mu == m)
+        Am = A if i == len(values) - 1 else A.copy()    # the last solve may consume A
+        Am[np.diag_indices_from(Am)] += m
+        factor = cho_factor(Am, overwrite_a=True, check_finite=False)
+        GW[:, axes] = L @ cho_solve(factor, L.T @ B[:, axes], check_finite=False)
+    return GW
 
 
 def _updated_sigma2(mom: Moments, step: np.ndarray) -> float:

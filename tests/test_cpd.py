@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import octreg._cpd_estep as estep
+import octreg.cpd as cpd
 from octreg.cpd import cpd_nonrigid, transfer_displacements, voxel_downsample
 from octreg.errors import DegenerateFitError, InvalidCloudError, OctregError, TooFewPointsError
 
@@ -45,6 +46,7 @@ def _pycpd(src, tgt, alpha, beta, w=0.0, max_iterations=100, tolerance=1e-9):
     (2e6, 2e-3, 0.1),       # alpha = 2 mm^-2 (Fig. 8a), with outliers
     (50.0, 1e-3, 0.0),      # alpha = 0.00005 mm^-2 (Fig. 8c)
     (300.0, 0.25e-3, 0.0),  # a narrow coherence kernel (G of full rank)
+    (3e8, 2e-6, 0.0),       # seed 000's 0.0003 read per µm², beta 2 µm: G = I (diagonal path)
 ])
 def test_agrees_with_pycpd_within_1um(clouds, alpha, beta, w):
     src, tgt = clouds
@@ -69,6 +71,25 @@ def test_agrees_with_pycpd_with_target_points_far_from_every_source(clouds, monk
     assert calls, "the float64 path for far target points was not exercised"
     assert result.iterations == iterations
     assert np.abs(result.transformed - expected).max() < 1e-6
+
+
+@pytest.mark.parametrize("beta", [2e-3, 0.25e-3])
+def test_both_kernel_factors_bound_the_residual_and_agree(clouds, monkeypatch, beta):
+    """G ~= L L^T by dpstrf on the whole G (up to _DENSE_KERNEL_POINTS sources) and column by
+    column (beyond): every entry of G - L L^T within the tolerance, pivots decreasing, and the
+    same registration to 1 nm."""
+    src, tgt = clouds
+    Y = src - src.mean(axis=0)
+    G = np.exp(-np.sum((Y[:, None] - Y[None]) ** 2, axis=2) / (2 * beta ** 2))
+    for factor in (cpd._kernel_factor_dense, cpd._kernel_factor_columns):
+        L, pivots = factor(Y, beta)
+        assert np.abs(G - L @ L.T).max() <= cpd._KERNEL_TOLERANCE + 1e-14
+        assert np.all(np.diff(pivots) <= 0)
+    whole = cpd_nonrigid(src, tgt, 300.0, beta)
+    monkeypatch.setattr(cpd, "_DENSE_KERNEL_POINTS", 0)
+    columns = cpd_nonrigid(src, tgt, 300.0, beta)
+    assert columns.iterations == whole.iterations
+    assert np.abs(columns.transformed - whole.transformed).max() < 1e-9
 
 
 def test_identical_regular_clouds_give_zero_displacement():
@@ -184,3 +205,18 @@ def test_transfer_rejects_bad_input(dense, sparse, disp, k):
 def test_voxel_downsample_rejects_bad_input(points, spacing):
     with pytest.raises(OctregError, match="expected"):
         voxel_downsample(points, spacing)
+
+
+@pytest.mark.parametrize("alpha", [3e8, (3e12, 3e12, 3e8)])
+def test_identity_kernel_path_equals_the_factored_path(clouds, monkeypatch, alpha):
+    """Nodes ~150 beta apart: the M-step is diagonal; the general low-rank path agrees."""
+    import octreg.cpd as cpd_module
+
+    src, tgt = clouds
+    assert cpd_module._kernel_is_identity(src, 2e-6)
+    assert not cpd_module._kernel_is_identity(src, 2e-3)
+    fast = cpd_nonrigid(src, tgt, alpha, 2e-6)
+    monkeypatch.setattr(cpd_module, "_kernel_is_identity", lambda Y, beta: False)
+    slow = cpd_nonrigid(src, tgt, alpha, 2e-6)
+    assert fast.iterations == slow.iterations and fast.kernel_rank == slow.kernel_rank
+    np.testing.assert_allclose(fast.transformed, slow.transformed, rtol=0, atol=1e-12)
