@@ -160,8 +160,8 @@ def sweep(trajectory: str = typer.Option(None, help="Trajectories [default: T1,T
                                                    "--vary)."),
           vary: str = typer.Option(None, help="KEY=V1,V2,...: the key the study varies, e.g. "
                                               "calibration.n_points=4,9,20."),
-          set_: list[str] = typer.Option([], "--set", help="KEY=VALUE fixed for the study "
-                                                          "(repeatable)."),
+          set_: list[str] = typer.Option([], "--set", help="KEY=VALUE fixed for the study or "
+                                                          "the --alpha runs (repeatable)."),
           repeats: int = typer.Option(1, help="Seeds per value (seed, seed + 1, ...).")):
     """Seed 000's Table 1 by default: T1/T2 x S1-S3 x CC off/on x both eyes; then the report.
     With --scenario and --vary: a study of one scenario (e.g. seed 001's error against the
@@ -183,7 +183,7 @@ def sweep(trajectory: str = typer.Option(None, help="Trajectories [default: T1,T
         tuple(v == "on" for v in _choices(cc or ("off" if fig8 else "off,on"), ("off", "on"),
                                           "--cc")))
     if fig8:
-        _fig8(alpha, flt, seed, out)
+        _fig8(alpha, flt, seed, out, set_)
         return
     runs = plan_runs(flt, seed)
     with Progress(console=console) as bar:
@@ -196,20 +196,23 @@ def sweep(trajectory: str = typer.Option(None, help="Trajectories [default: T1,T
     console.print(f"{len(rows)} runs, {len(failed)} not ok; report: {report}")
 
 
-def _fig8(alpha: str, flt, seed: int | None, out: Path) -> None:
+def _fig8(alpha: str, flt, seed: int | None, out: Path, fixed: list[str]) -> None:
     from rich.progress import Progress
 
     from .alpha_sweep import plan_alpha, run_alpha, write_alpha_report
-    from .study import parse_assignment
+    from .study import parse_assignment, with_value
     from .sweep import SweepFilter, plan_runs
 
     _, alphas = parse_assignment(f"alpha={alpha}", many=True)
+    assignments = [parse_assignment(text, many=False) for text in fixed]
     if len(flt.cc) != 1:
         raise typer.BadParameter("with --alpha, expected --cc off or --cc on (one value)",
                                  param_hint="--cc")
     scenarios = {}
     for name, scn in plan_runs(SweepFilter(flt.trajectories, flt.spacings, flt.eyes, (True,)),
                                seed):
+        for key, (value,) in assignments:
+            scn = with_value(scn, key, value)
         scenarios.setdefault(name.rsplit("_", 1)[0], scn)
     runs = plan_alpha(list(scenarios.items()), alphas, flt.cc[0])   # every value checked
     with Progress(console=console) as bar:
