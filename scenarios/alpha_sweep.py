@@ -25,7 +25,7 @@ from octreg import OctregError
 from .acquire import Acquirer
 from .io import write_json
 from .runner import run
-from .study import with_value, write_rows
+from .study import with_value, write_failure, write_rows
 from .sweep import _write_npz
 
 COLUMNS = ("mfme_um", "cd_um", "tre_um", "radius_registered_mm", "left_behind_share")
@@ -70,9 +70,7 @@ def _one(scn, folder: Path, acquirer: Acquirer) -> dict:
     try:
         output = run(scn, acquirer)
     except OctregError as exc:
-        write_json(folder / "result.json", {"scenario": scn.model_dump(mode="json"),
-                                            "status": "failed", "error": str(exc)})
-        return {"status": f"failed: {exc}"}
+        return write_failure(folder, scn, exc)
     f = output.figures
     write_json(folder / "result.json", f | {"status": "ok"})
     fovea = output.result.landmarks_registered.fovea

@@ -106,13 +106,18 @@ def run_study(runs, key: str, out: Path, progress: Callable[[int, str], None] = 
     return rows
 
 
+def write_failure(folder: Path, scn, exc: Exception) -> dict:
+    """A failed run's result.json (scenario, status, error) and its row cells."""
+    write_json(folder / "result.json", {"scenario": scn.model_dump(mode="json"),
+                                        "status": "failed", "error": str(exc)})
+    return {"status": f"failed: {exc}"}
+
+
 def _one(scn, folder: Path) -> dict:
     try:
         figures = _figures(scn, folder)
     except OctregError as exc:
-        write_json(folder / "result.json", {"scenario": scn.model_dump(mode="json"),
-                                            "status": "failed", "error": str(exc)})
-        return {"status": f"failed: {exc}"}
+        return write_failure(folder, scn, exc)
     write_json(folder / "result.json", figures | {"status": "ok"})
     keys = CALIBRATION_FIGURES if scn.kind == "calibration" else REGISTRATION_FIGURES
     return {"status": "ok"} | {k: figures.get(k, float("nan")) for k in keys}

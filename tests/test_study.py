@@ -65,3 +65,16 @@ def test_cli_study_needs_scenario_and_vary_and_rejects_bad_keys(tmp_path):
                              capture_output=True, text=True)
         assert out.returncode == 2, out.stderr[-2000:]
         assert "Traceback" not in out.stderr and not (tmp_path / "s").exists()
+
+
+def test_a_failed_run_is_a_row_and_a_result_not_the_end(tmp_path):
+    """No needle brighter than 255: no tips, no map; the run fails, the study goes on."""
+    scn = load(BOARD)
+    for key, value in (("tips.sources", ["automatic"]), ("scanner.grid", [128, 256, 128]),
+                       ("target.n_targets", 1), ("tips.threshold", 255)):
+        scn = with_value(scn, key, value)
+    rows = run_study(plan_study(scn, "calibration.n_points", [4], 1), "calibration.n_points",
+                     tmp_path)
+    assert rows[0]["status"].startswith("failed: calibration (automatic tips)")
+    result = (tmp_path / rows[0]["run"] / "result.json").read_text()
+    assert '"status": "failed"' in result
