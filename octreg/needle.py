@@ -26,9 +26,9 @@ outermost point of the needle mesh as the tip and the B-scan through the centre 
 A full seed-001 volume (512 x 1024 x 512) is 268 M voxels, and labelling all of it takes
 seconds and gigabytes. With ``coarse_factor`` f > 1 steps 2-3 first run on the f x f x f block
 counts of bright voxels (a block is bright when >= ``coarse_fill`` of it is), the needle found
-there gives a region of interest (its voxels plus a margin), and the
-full-resolution steps 2-4 run inside it only. Nothing changes but the extent: clearances are measured to the border of
-the whole volume, and when the coarse pass finds no needle the whole volume is searched.
+there gives a region of interest (its voxels plus a margin), and the full-resolution steps
+2-4 run inside it only. Nothing changes but the extent: clearances are measured to the border
+of the whole volume, and when the coarse pass finds no needle the whole volume is searched.
 
 Volumes are (U, V, W) arrays in the ``oct`` frame: U lateral fast axis, V depth away from the
 scanner, W slow axis; voxel (i, j, k) sits at (i du, j dv, k dw) [m], as in ``cscan_surface``.

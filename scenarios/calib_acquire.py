@@ -52,7 +52,7 @@ class Shot:
     truth: TipTruth
 
 
-class Rig:
+class CalibRig:
     """The scene of a calibration scenario with its random streams and tip finders."""
 
     def __init__(self, scn: CalibrationScenario):

@@ -11,7 +11,8 @@ between the needle's outermost point and the point the picked voxel images). In 
 with dewarping on, one more manual pass without it measures what dewarping removes.
 
 The pipeline sees the volumes, the voxel size, the device's display index, the encoder tips
-and the picks; ``Shot.truth`` and ``Targets.world`` enter only ``_errors``.
+and the picks; ``Shot.truth`` and ``Targets.world`` enter only ``_errors``. result.json's
+``mean_l2_um_true`` is the true error of the first tip source's pass (manual by default).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from octreg import (AffineMap, TooFewPointsError, cscan_surface, dewarp,
                     fit_affine_lm, local_surface)
 from octreg.refraction import OCT_BEAM
 
-from .calib_acquire import Rig, Shot, calibration_goals
+from .calib_acquire import CalibRig, Shot, calibration_goals
 from .calib_eval import detection_errors, error_table
 from .calib_schema import CalibrationScenario
 from .calib_targets import Targets, pick_targets
@@ -54,7 +55,7 @@ def run_calibration(scn: CalibrationScenario, recorder=None,
     """Simulate the whole seed-001 procedure for one scenario."""
     recorder = recorder or NullRecorder()
     t0 = time.perf_counter()
-    rig = Rig(scn)
+    rig = CalibRig(scn)
     sources = scn.tips.sources
     shots = []
     for i, goal in enumerate(calibration_goals(rig.scene, scn, rig.rng["plan"])):
@@ -97,7 +98,8 @@ def fit_map(shots: list[Shot], source: str, model: str) -> AffineMap:
     return fit_affine_lm(oct_pts[ok], robot[ok], model=model)
 
 
-def goals_oct(targets: Targets, surface: np.ndarray | None, rig: Rig, on: bool) -> np.ndarray:
+def goals_oct(targets: Targets, surface: np.ndarray | None, rig: CalibRig,
+              on: bool) -> np.ndarray:
     """(K, 3) oct-frame goals [m]: the picks, dewarped where below the surface (eqs. 3-4 of
     seed 001) when ``on``; air above, n_tissue below, the device's display index."""
     goals = targets.image.copy()
@@ -133,7 +135,7 @@ def _passes(scn: CalibrationScenario, targets: Targets) -> list[tuple[str, str, 
     return out
 
 
-def _to_world(rig: Rig, base: np.ndarray) -> np.ndarray:
+def _to_world(rig: CalibRig, base: np.ndarray) -> np.ndarray:
     """Robot base frame -> world: the controller's own frame change (encoders are in base)."""
     T = rig.scene.T_world_base
     return base @ T[:3, :3].T + T[:3, 3]
@@ -190,7 +192,7 @@ def _map_figures(m: AffineMap) -> dict:
             "condition": m.condition, "A": m.A, "t_mm": m.t * 1e3}
 
 
-def _record(rec, rig: Rig, out: CalibOutput) -> None:
+def _record(rec, rig: CalibRig, out: CalibOutput) -> None:
     """B-scans of every volume, tips found and true, calibration points in the robot frame
     (encoder and mapped), targets against the reached tips, per-target L2 as scalars."""
     if not rec.enabled:

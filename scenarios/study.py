@@ -70,8 +70,9 @@ def with_value(scn, key: str, value):
     node, parts = data, key.split(".")
     for p in parts[:-1]:
         if not isinstance(node.get(p), dict):
+            sections = sorted(k for k, v in node.items() if isinstance(v, dict))
             raise ScenarioError(f"--vary/--set: expected a section {p!r} in {key!r}; "
-                                f"sections: {sorted(k for k, v in node.items() if isinstance(v, dict))}")
+                                f"sections: {sections}")
         node = node[p]
     node[parts[-1]] = value
     return parse(data, source=f"{scn.name} with {key} = {value!r}")
