@@ -140,7 +140,10 @@ def _shape_figures(res: PipelineResult, distances: np.ndarray, in_crop: np.ndarr
     the registered cloud) and the share of registered points inside the Chamfer crop left
     behind, farther than LEFT_BEHIND from every iiOCT point."""
     inside = distances[in_crop]
-    return {"radius_registered_mm": fit_sphere(res.registered).radius * 1e3,
+    # a rigid pose keeps the corrected cloud's sphere; only a nonrigid one needs a new fit
+    radius = res.sphere_corrected.radius if res.nonrigid is None else \
+        fit_sphere(res.registered).radius
+    return {"radius_registered_mm": radius * 1e3,
             "left_behind_share": float(np.mean(inside > LEFT_BEHIND)) if len(inside) else
             float("nan")}
 
