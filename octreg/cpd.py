@@ -7,7 +7,9 @@ test; a test checks the transformed points against pycpd's within 1 µm). What d
 the sums are formed, so that seed 000's sizes (~1 200 x 40 000) take a fraction of a second
 where pycpd takes a minute: the E-step over spatial tiles of the target (``_cpd_estep``) and
 the M-step on a pivoted-Cholesky factor G ~= L L^T of rank k (residual diagonal below
-``_KERNEL_TOLERANCE``), solved in k unknowns (pycpd's M x M solve is the same equation, k = M).
+``_KERNEL_TOLERANCE``), solved in k unknowns (pycpd's M x M solve is the same equation, k = M);
+when the nodes lie so far apart that G is the identity (beta of a few µm against 300 µm
+nodes) the M-step is diagonal and no factor is formed.
 
 Differences from pycpd outside its useful range: a target point more than ~37 sigma from every
 source point keeps its weight here (pycpd's float64 kernel underflows and drops it), and an
@@ -104,8 +106,7 @@ def cpd_nonrigid(src, tgt, alpha: float | Sequence[float], beta: float,
             mom = expectation(Y + V, tiles, sigma2, float(w), len(X))
             # M-step (pycpd): B = P X - diag(P1) Y = s1 + diag(P1) (T - Y), T = Y + V
             B = mom.s1 + mom.p1[:, None] * V
-            V_new = (B / (mom.p1[:, None] + alpha * sigma2) if L is None
-                     else _deformation(L, pivots, mom.p1, B, alpha * sigma2))
+            V_new = _deformation(L, pivots, mom.p1, B, alpha * sigma2)
             new_sigma2 = _updated_sigma2(mom, V_new - V)
             diff, sigma2, V = abs(new_sigma2 - sigma2), max(new_sigma2, 0.0), V_new
             iterations, pairs = iterations + 1, pairs + mom.pairs
@@ -233,14 +234,17 @@ def _kernel_factor_columns(Y: np.ndarray, beta: float) -> tuple[np.ndarray, np.n
     return np.asfortranarray(R[:len(pivots)].T), np.array(pivots)
 
 
-def _deformation(L: np.ndarray, pivots: np.ndarray, p1: np.ndarray, B: np.ndarray,
-                 mu: np.ndarray) -> np.ndarray:
+def _deformation(L: np.ndarray | None, pivots: np.ndarray | None, p1: np.ndarray,
+                 B: np.ndarray, mu: np.ndarray) -> np.ndarray:
     """(M, 3) G W of the M-step (diag(P1) G + mu_d I) W_d = B_d per coordinate d,
     B = P X - diag(P1) Y, mu = alpha sigma^2 (3,) (pycpd's form of eq. (22) of arXiv:0905.2635;
     the columns decouple). With G = L L^T and z = L^T W_d: W_d = (B_d - diag(P1) L z) / mu_d,
     so (mu_d I + L^T diag(P1) L) z = L^T B_d and G W_d = L z. Columns of L whose pivot residual
     is below _RANK_SHARE min(mu) change G W by < ~1 nm and are left out; coordinates with equal
-    mu share one factorisation."""
+    mu share one factorisation. L None: G = I (``_kernel_is_identity``), so
+    W_d = B_d / (P1 + mu_d)."""
+    if L is None:
+        return B / (p1[:, None] + mu)
     L = L[:, :max(1, int(np.sum(pivots > _RANK_SHARE * mu.min())))]
     Ls = L * np.sqrt(p1)[:, None]
     A = Ls.T @ Ls                                    # L^T diag(P1) L, shared by the axes

@@ -30,6 +30,8 @@ there gives a region of interest (its voxels plus a margin), and the full-resolu
 2-4 run inside it only. Nothing changes but the extent: clearances are measured to the border
 of the whole volume, and when the coarse pass finds no needle the whole volume is searched.
 
+The layer rules and the block counts are in ``octreg.needle_layers``.
+
 Volumes are (U, V, W) arrays in the ``oct`` frame: U lateral fast axis, V depth away from the
 scanner, W slow axis; voxel (i, j, k) sits at (i du, j dv, k dw) [m], as in ``cscan_surface``.
 Any detector with ``detect(volume, voxel_size) -> TipDetection`` (``TipDetector``), e.g. a
@@ -47,11 +49,10 @@ import numpy as np
 from scipy import ndimage
 
 from .errors import InvalidCloudError, OctregError
+from .needle_layers import LAYER_RULES, block_counts, flat_layer_mask, shadow_caster_mask
+from .validation import as_voxel_size
 
 _CONNECTIVITY = np.ones((3, 3, 3), dtype=bool)
-_MEDIAN_TAPS = 15              # taps per axis of the sparse median footprint (speed)
-_LAYER_RUN_PERCENTILE = 90     # layer thickness: this percentile of its first-run lengths
-LAYER_RULES = ("first", "shadow")
 
 
 class NeedleNotFoundError(OctregError):
@@ -96,7 +97,7 @@ class TipDetector(Protocol):
 
 def locate_tip(volume, voxel_size, detector: TipDetector) -> TipDetection:
     """Run ``detector`` on a checked volume and check its answer (a finite tip in the volume)."""
-    vol, size = check_volume(volume), check_voxel_size(voxel_size)
+    vol, size = check_volume(volume), as_voxel_size(voxel_size)
     if not isinstance(detector, TipDetector):
         raise InvalidCloudError(
             f"locate_tip: expected a TipDetector (with detect(volume, voxel_size)), got "
@@ -160,7 +161,7 @@ class ThresholdTipDetector:
 
     def detect(self, volume, voxel_size) -> TipDetection:
         """Find the needle tip in a (U, V, W) volume; raises NeedleNotFoundError."""
-        vol, size = check_volume(volume), check_voxel_size(voxel_size)
+        vol, size = check_volume(volume), as_voxel_size(voxel_size)
         bright = vol >= self.threshold
         roi = self._region(bright, size)
         found = None if roi is None else self._search(bright[roi], size, self.min_voxels)
@@ -225,63 +226,6 @@ class ThresholdTipDetector:
                 f"{sizes} voxels{'; candidates: ' + seen if seen else ''}")
 
 
-def flat_layer_mask(bright: np.ndarray, voxel_size: np.ndarray, window: float,
-                    tolerance: float) -> np.ndarray:
-    """(U, V, W) bool: the first bright run of every A-scan that starts on a large flat layer.
-
-    bright: (U, V, W) bool. An A-scan starts on the layer when its first bright voxel is within
-    ``tolerance`` [m] of the median first-bright depth over a ``window`` [m] square of A-scans.
-    Runs are cut at the layer's thickness (the 90th percentile of their lengths), so a needle
-    touching the layer from below keeps all but its top.
-    """
-    size = check_voxel_size(voxel_size)
-    if bright.ndim != 3 or bright.dtype != bool:
-        raise InvalidCloudError(
-            f"flat_layer_mask: expected a (U, V, W) bool mask, got {bright.dtype} {bright.shape}")
-    n_v = bright.shape[1]
-    any_bright = bright.any(axis=1)
-    first = np.where(any_bright, np.argmax(bright, axis=1), n_v)            # (U, W)
-    surface = ndimage.median_filter(first, footprint=_footprint(size, window, bright.shape),
-                                    mode="nearest")
-    on_layer = any_bright & (np.abs(first - surface) * size[1] <= tolerance)
-    v = np.arange(n_v)[None, :, None]
-    start = first[:, None, :]
-    run = np.logical_and.accumulate(bright | (v < start), axis=1) & (v >= start)
-    run &= on_layer[:, None, :]
-    if not on_layer.any():
-        return run
-    # a needle touching the layer extends the run; cut it at the layer's own thickness
-    thickness = np.percentile(run.sum(axis=1)[on_layer], _LAYER_RUN_PERCENTILE)
-    return run & (v < start + np.ceil(thickness))
-
-
-def shadow_caster_mask(bright: np.ndarray, voxel_size: np.ndarray, window: float,
-                       tolerance: float, band: float = np.inf) -> np.ndarray:
-    """(U, V, W) bool: the last bright run, at most ``band`` [m] of it, of every A-scan that
-    ends well above its neighbours' (a shadow caster: the needle).
-
-    bright: (U, V, W) bool. An A-scan casts a shadow when its last bright voxel is more than
-    ``tolerance`` [m] shallower than the median last-bright depth over a ``window`` [m]
-    square of A-scans.
-    """
-    size = check_voxel_size(voxel_size)
-    if bright.ndim != 3 or bright.dtype != bool:
-        raise InvalidCloudError(
-            f"shadow_caster_mask: expected a (U, V, W) bool mask, got {bright.dtype} "
-            f"{bright.shape}")
-    n_v = bright.shape[1]
-    any_bright = bright.any(axis=1)
-    last = np.where(any_bright, n_v - 1 - np.argmax(bright[:, ::-1, :], axis=1), -1)
-    ref = ndimage.median_filter(last, footprint=_footprint(size, window, bright.shape),
-                                mode="nearest")
-    caster = any_bright & ((ref - last) * size[1] > tolerance)
-    v = np.arange(n_v)[None, :, None]
-    end = last[:, None, :]
-    below_or_bright = (bright | (v > end))[:, ::-1, :]
-    run = np.logical_and.accumulate(below_or_bright, axis=1)[:, ::-1, :] & (v <= end)
-    return run & caster[:, None, :] & (v > end - band / size[1])
-
-
 @dataclass(frozen=True)
 class _Component:
     points: np.ndarray          # (K, 3) [m]
@@ -299,25 +243,6 @@ class _Component:
         offset = corner * size
         return _Component(self.points + offset, self.index + corner, self.centroid + offset,
                           self.axis, self.elongation)
-
-
-def block_counts(mask: np.ndarray, f: int) -> np.ndarray:
-    """(U // f, V // f, W // f) uint16 counts of True voxels in each f x f x f block of a
-    (U, V, W) bool mask, 1 <= f <= 15 (a trailing partial block is dropped). Sums of strided
-    slices, one axis at a time: several times faster than a reduction over a 6-D view."""
-    U, V, W = (n // f for n in mask.shape)
-    a = np.ascontiguousarray(mask[:U * f, :V * f, :W * f]).view(np.uint8)
-    a = a.reshape(U * f, V * f, W, f)
-    s = a[..., 0].copy()                               # <= f per (u, v, w-block)
-    for k in range(1, f):
-        s += a[..., k]
-    t = s[:, 0::f].copy()                              # <= f^2 <= 225: still uint8
-    for k in range(1, f):
-        t += s[:, k::f]
-    out = t[0::f].astype(np.uint16)
-    for k in range(1, f):
-        out += t[k::f]
-    return out
 
 
 def _components(labels: np.ndarray, size: np.ndarray, min_voxels: int) -> list[_Component]:
@@ -369,23 +294,6 @@ def _clearance(index: np.ndarray, shape) -> float:
     return float(np.min(np.minimum(index, np.array(shape) - 1 - index)))
 
 
-def _footprint(size: np.ndarray, window: float, shape) -> np.ndarray:
-    """Sparse (<= _MEDIAN_TAPS per axis) square footprint of ``window`` [m] over (U, W)."""
-    axes = []
-    for d, n in ((size[0], shape[0]), (size[2], shape[2])):
-        half = min(int(round(window / (2 * d))), n - 1)
-        if half < 2:
-            raise InvalidCloudError(
-                f"layer_window: expected a window of >= 5 A-scans per lateral axis, got "
-                f"{2 * half + 1} ({window} m over {n} A-scans of {d} m); widen it or set "
-                f"remove_layers=False")
-        taps = np.unique(np.rint(np.linspace(-half, half, min(2 * half + 1, _MEDIAN_TAPS))))
-        mask = np.zeros(2 * half + 1, dtype=bool)
-        mask[taps.astype(int) + half] = True
-        axes.append(mask)
-    return np.outer(*axes)
-
-
 def check_volume(volume) -> np.ndarray:
     """A (U, V, W) real-valued, finite volume with at least 2 voxels per axis."""
     vol = np.asarray(volume)
@@ -398,15 +306,6 @@ def check_volume(volume) -> np.ndarray:
     if np.issubdtype(vol.dtype, np.floating) and not np.isfinite(vol).all():
         raise InvalidCloudError("volume: expected finite intensities, got NaN/inf")
     return vol
-
-
-def check_voxel_size(voxel_size) -> np.ndarray:
-    """(du, dv, dw) [m], finite and positive."""
-    size = np.asarray(voxel_size, dtype=np.float64)
-    if size.shape != (3,) or not np.isfinite(size).all() or not (size > 0).all():
-        raise InvalidCloudError(
-            f"voxel_size: expected three finite positive sizes [m], got {voxel_size!r}")
-    return size
 
 
 def _check_positive(obj, *names: str) -> None:

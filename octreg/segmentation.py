@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import InvalidCloudError
+from .validation import as_voxel_size
 
 # rows: x, y, z of the z-up frame in terms of (U, V, W)
 R_ZUP_OCT = np.array([[1.0, 0.0, 0.0],
@@ -37,7 +38,7 @@ def cscan_surface(volume: np.ndarray, voxel_size, threshold: float) -> np.ndarra
     vol = np.asarray(volume)
     if vol.ndim != 3 or min(vol.shape) == 0:
         raise InvalidCloudError(f"cscan_surface: expected a (U, V, W) volume, got shape {vol.shape}")
-    size = _voxel_size(voxel_size)
+    size = as_voxel_size(voxel_size)
     v = first_bright_index(vol, threshold, axis=1)          # (U, W)
     u_idx, w_idx = np.nonzero(v >= 0)
     return np.column_stack([u_idx, v[u_idx, w_idx], w_idx]) * size
@@ -61,10 +62,3 @@ def mscan_distances(mscan: np.ndarray, pixel_size: float, threshold: float,
 def to_zup(points_oct: np.ndarray) -> np.ndarray:
     """oct-frame points (N, 3) -> the z-up registration frame (x = U, y = W, z = -V)."""
     return np.asarray(points_oct) @ R_ZUP_OCT.T
-
-
-def _voxel_size(voxel_size) -> np.ndarray:
-    size = np.asarray(voxel_size, dtype=np.float64)
-    if size.shape != (3,) or not (size > 0).all():
-        raise InvalidCloudError(f"voxel_size: expected three positive sizes [m], got {voxel_size!r}")
-    return size

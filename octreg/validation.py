@@ -42,6 +42,15 @@ def as_vector3(value, name: str) -> np.ndarray:
     return arr
 
 
+def as_voxel_size(voxel_size) -> np.ndarray:
+    """(du, dv, dw) [m] of a (U, V, W) volume, finite and positive, as float64."""
+    size = np.asarray(voxel_size, dtype=np.float64)
+    if size.shape != (3,) or not np.isfinite(size).all() or not (size > 0).all():
+        raise InvalidCloudError(
+            f"voxel_size: expected three finite positive sizes [m], got {voxel_size!r}")
+    return size
+
+
 def as_transform(T, name: str = "T") -> np.ndarray:
     """Return a 4x4 rigid transform as float64 after checking shape, finiteness and last row."""
     arr = np.asarray(T, dtype=np.float64)

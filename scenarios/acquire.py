@@ -26,10 +26,12 @@ from .schema import Scenario
 STREAMS = ("iioct", "oct", "annotate_iioct", "annotate_oct")
 
 
-def streams(seed: int) -> dict[str, np.random.Generator]:
-    """One independent Generator per purpose, all from ``seed``."""
-    children = np.random.SeedSequence(seed).spawn(len(STREAMS))
-    return {name: np.random.default_rng(s) for name, s in zip(STREAMS, children)}
+def streams(seed: int, names: tuple[str, ...] = STREAMS,
+            domain: int | None = None) -> dict[str, np.random.Generator]:
+    """One independent Generator per purpose in ``names``, all from ``seed``; ``domain`` keeps
+    the streams of another kind of run (seed 001's calibration: 1) apart from these."""
+    root = np.random.SeedSequence(seed if domain is None else [seed, domain])
+    return {name: np.random.default_rng(s) for name, s in zip(names, root.spawn(len(names)))}
 
 
 @dataclass(frozen=True)

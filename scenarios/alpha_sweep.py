@@ -23,10 +23,10 @@ import numpy as np
 from octreg import OctregError
 
 from .acquire import Acquirer
-from .io import write_json
+from .io import write_failure, write_json, write_npz
+from .report import fmt_number
 from .runner import run
-from .study import with_value, write_failure, write_rows
-from .sweep import _write_npz
+from .study import with_value, write_rows
 
 COLUMNS = ("mfme_um", "cd_um", "tre_um", "radius_registered_mm", "left_behind_share")
 SLICE_HALF_WIDTH = 60e-6        # [m] points within this of the fovea's y make the Fig. 8 slice
@@ -74,7 +74,7 @@ def _one(scn, folder: Path, acquirer: Acquirer) -> dict:
     f = output.figures
     write_json(folder / "result.json", f | {"status": "ok"})
     fovea = output.result.landmarks_registered.fovea
-    _write_npz(folder / "slice.npz", **_slice(output.result.registered, output.target_points,
+    write_npz(folder / "slice.npz", **_slice(output.result.registered, output.target_points,
                                               fovea))
     cpd = f.get("cpd") or {}
     t = f["timings_s"]
@@ -118,7 +118,7 @@ def _table(rows: list[dict]) -> str:
         mark = " **(best)**" if r["run"] in best else ""
         lines.append(f"| {_label(r)}{mark} | {r['mfme_um']:.1f} | {r['cd_um']:.1f} | "
                      f"{r['tre_um']:.1f} | {r['radius_registered_mm']:.2f} | "
-                     f"{100 * r['left_behind_share']:.1f} % | {_f(r['jump_um_p99'])} | "
+                     f"{100 * r['left_behind_share']:.1f} % | {fmt_number(r['jump_um_p99'], 0)} | "
                      f"{r['t_register_s']:.2f} |")
     return "\n".join(lines)
 
@@ -127,10 +127,6 @@ def _label(r: dict) -> str:
     if r["method"] == "icp":
         return "CC + ICP"
     return f"CPD α = {r['alpha_per_um2']}{' + CC' if r['cc'] in (True, 'True') else ''}"
-
-
-def _f(v) -> str:
-    return "–" if not np.isfinite(float(v)) else f"{float(v):.0f}"
 
 
 def _best(rows: list[dict]) -> set[str]:

@@ -24,16 +24,12 @@ from sim.calib_scene import (CalibScene, CalibSceneSpec, build_calibration_scene
 from sim.calib_truth import TipTruth, tip_truth
 from sim.motion import servo_to
 
+from .acquire import streams
 from .calib_schema import CalibrationScenario
 
 STREAMS = ("motion", "plan", "annotate", "pick")
+STREAM_DOMAIN = 1       # calibration streams, apart from the registration runs' of one seed
 RETRACT = 0.6e-3        # [m] the base position: tip this far outside the field on the entry side
-
-
-def streams(seed: int) -> dict[str, np.random.Generator]:
-    """One independent Generator per purpose, all from ``seed``."""
-    children = np.random.SeedSequence([seed, 1]).spawn(len(STREAMS))
-    return {name: np.random.default_rng(s) for name, s in zip(STREAMS, children)}
 
 
 @dataclass(frozen=True)
@@ -62,25 +58,22 @@ class CalibRig:
         self.scene: CalibScene = build_calibration_scene(
             scn.target.name, spec, n_fast=s.grid[0], n_depth=s.grid[1], n_slow=s.grid[2],
             snr_db=s.snr_db)
-        self.rng = streams(scn.seed)
+        self.rng = streams(scn.seed, STREAMS, STREAM_DOMAIN)
         self.detector = ThresholdTipDetector(threshold=scn.tips.threshold,
                                              layers=scn.tips.layers,
                                              layer_tolerance=scn.tips.layer_tolerance_um * 1e-6)
         self.voxel = self.scene.scanner.voxel_size
         self.volumes = 0
 
-    def move(self, goal_world: np.ndarray) -> CalibCScan:
-        """Servo the tip to ``goal_world`` (3,) [m] (seed 001's controller) and image."""
-        r = self.scn.robot
-        cscan, servo = image_at(self.scene, goal_world, self.rng["motion"], gain=r.gain,
-                                tolerance=r.tolerance_um * 1e-6)
-        self.volumes += 1
-        self._servo = servo
-        return cscan
+    def _servo(self) -> dict:
+        """seed 001's controller settings of the scenario, for ``servo_to``."""
+        return {"gain": self.scn.robot.gain, "tolerance": self.scn.robot.tolerance_um * 1e-6}
 
     def shoot(self, goal_world: np.ndarray, sources: tuple[str, ...]) -> Shot:
-        """Move, image and find the tip by each of ``sources`` ("manual", "automatic")."""
-        cscan = self.move(goal_world)
+        """Servo the tip to ``goal_world`` (3,) [m], image, and find the tip by each of
+        ``sources`` ("manual", "automatic")."""
+        cscan, servo = image_at(self.scene, goal_world, self.rng["motion"], **self._servo())
+        self.volumes += 1
         truth = tip_truth(self.scene, cscan)
         tips, error = {}, ""
         if "manual" in sources:
@@ -92,9 +85,8 @@ class CalibRig:
                 tips["automatic"], error = np.full(3, np.nan), str(exc)
         w = int(np.clip(round(truth.top_displayed[2] / self.voxel[2]), 0,
                         cscan.volume.shape[2] - 1))
-        return Shot(encoder_tip(self.scene, self._servo), tips, error,
-                    np.ascontiguousarray(cscan.volume[:, :, w].T), w,
-                    self._servo.truth_error, truth)
+        return Shot(encoder_tip(self.scene, servo), tips, error,
+                    np.ascontiguousarray(cscan.volume[:, :, w].T), w, servo.truth_error, truth)
 
     def annotate(self, shown: np.ndarray) -> np.ndarray:
         """The annotator's click: the voxel nearest to ``shown`` (3,) [m] + N(0, sigma)."""
@@ -104,9 +96,8 @@ class CalibRig:
 
     def retract(self) -> None:
         """Back to the base position (tip outside the field, see ``retracted``)."""
-        r = self.scn.robot
         servo = servo_to(self.scene.rig, retracted(self.scene, self.scn), self.rng["motion"],
-                         q0=self.scene.q, gain=r.gain, tolerance=r.tolerance_um * 1e-6)
+                         q0=self.scene.q, **self._servo())
         self.scene.set_q(servo.q)
 
     def image(self) -> CalibCScan:

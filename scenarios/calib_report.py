@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .report import fmt_number
+
 _PAPER_TARGET = {"board": "board", "retina": "retina"}
 _AXES = ("U", "V", "W", "L2")
 
@@ -50,9 +52,9 @@ def tables_markdown(f: dict) -> str:
     head2 = ("| tips | U µm | V µm | W µm | L2 µm |\n|---|---|---|---|---|")
     t1, t2 = [head1], [head2]
     for label, t, tip in _rows(f):
-        t1.append(f"| {label} | " + " | ".join(_num(v) for v in t["mean_vox"] + t["mean_um"])
+        t1.append(f"| {label} | " + " | ".join(fmt_number(v) for v in t["mean_vox"] + t["mean_um"])
                   + f" | {t['n']}{_missing(t)} |")
-        t2.append(f"| {label} | " + " | ".join(f"{_num(r)} ± {_num(s)}" for r, s in
+        t2.append(f"| {label} | " + " | ".join(f"{fmt_number(r)} ± {fmt_number(s)}" for r, s in
                                                 zip(t["rmse_um"], t["std_um"])) + " |")
         if tip and (target, tip, "I_mean") in ref:
             t1.append(f"| *seed 001, {tip}* | "
@@ -61,10 +63,6 @@ def tables_markdown(f: dict) -> str:
                       + " | ".join(f"*{v:g}*" for v in ref[(target, tip, "II_rmse")]) + " |")
     return ("### Table I: mean error, voxels and µm\n\n" + "\n".join(t1)
             + "\n\n### Table II: RMSE ± std, µm\n\n" + "\n".join(t2))
-
-
-def _num(v) -> str:
-    return "–" if v is None or not np.isfinite(v) else f"{v:.1f}"
 
 
 def _missing(t: dict) -> str:

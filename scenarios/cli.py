@@ -166,8 +166,6 @@ def sweep(trajectory: str = typer.Option(None, help="Trajectories [default: T1,T
     """Seed 000's Table 1 by default: T1/T2 x S1-S3 x CC off/on x both eyes; then the report.
     With --scenario and --vary: a study of one scenario (e.g. seed 001's error against the
     number of calibration points), one run per value and seed, then study.md/png."""
-    from rich.progress import Progress
-
     from .report import write_report
     from .sweep import SweepFilter, plan_runs, sweep as run_sweep
 
@@ -186,19 +184,29 @@ def sweep(trajectory: str = typer.Option(None, help="Trajectories [default: T1,T
         _fig8(alpha, flt, seed, out, set_)
         return
     runs = plan_runs(flt, seed)
+    mode = _rerun_mode(rerun)
+    rows = _with_progress("sweep", len(runs),
+                          lambda progress: run_sweep(runs, out, mode, progress=progress))
+    _summary(rows, write_report(out))
+
+
+def _with_progress(label: str, total: int, work):
+    """``work(progress)`` under a progress bar; progress(done, name) is called per run."""
+    from rich.progress import Progress
+
     with Progress(console=console) as bar:
-        task = bar.add_task("sweep", total=len(runs))
-        rows = run_sweep(runs, out, _rerun_mode(rerun),
-                         progress=lambda i, name: bar.update(task, completed=i, description=name))
-        bar.update(task, completed=len(runs))
-    report = write_report(out)
-    failed = [r["run"] for r in rows if r["status"] != "ok"]
-    console.print(f"{len(rows)} runs, {len(failed)} not ok; report: {report}")
+        task = bar.add_task(label, total=total)
+        rows = work(lambda i, name: bar.update(task, completed=i, description=name))
+        bar.update(task, completed=total)
+    return rows
+
+
+def _summary(rows: list[dict], report: Path) -> None:
+    failed = sum(r["status"] != "ok" for r in rows)
+    console.print(f"{len(rows)} runs, {failed} not ok; report: {report}")
 
 
 def _fig8(alpha: str, flt, seed: int | None, out: Path, fixed: list[str]) -> None:
-    from rich.progress import Progress
-
     from .alpha_sweep import plan_alpha, run_alpha, write_alpha_report
     from .study import parse_assignment, with_value
     from .sweep import SweepFilter, plan_runs
@@ -215,20 +223,13 @@ def _fig8(alpha: str, flt, seed: int | None, out: Path, fixed: list[str]) -> Non
             scn = with_value(scn, key, value)
         scenarios.setdefault(name.rsplit("_", 1)[0], scn)
     runs = plan_alpha(list(scenarios.items()), alphas, flt.cc[0])   # every value checked
-    with Progress(console=console) as bar:
-        task = bar.add_task("alpha", total=len(runs))
-        rows = run_alpha(runs, out,
-                         progress=lambda i, name: bar.update(task, completed=i, description=name))
-        bar.update(task, completed=len(runs))
-    report = write_alpha_report(out, rows)
-    failed = sum(r["status"] != "ok" for r in rows)
-    console.print(f"{len(rows)} runs, {failed} not ok; report: {report}")
+    rows = _with_progress("alpha", len(runs),
+                          lambda progress: run_alpha(runs, out, progress=progress))
+    _summary(rows, write_alpha_report(out, rows))
 
 
 def _study(scenario: Path | None, vary: str | None, fixed: list[str], repeats: int,
            seed: int | None, out: Path) -> None:
-    from rich.progress import Progress
-
     from .schema import load
     from .study import parse_assignment, plan_study, run_study, with_value, write_study_report
 
@@ -243,14 +244,9 @@ def _study(scenario: Path | None, vary: str | None, fixed: list[str], repeats: i
         scn = with_value(scn, key, value)
     key, values = parse_assignment(vary, many=True)
     runs = plan_study(scn, key, values, repeats)              # every scenario checked first
-    with Progress(console=console) as bar:
-        task = bar.add_task("study", total=len(runs))
-        rows = run_study(runs, key, out,
-                         progress=lambda i, name: bar.update(task, completed=i, description=name))
-        bar.update(task, completed=len(runs))
-    report = write_study_report(out, rows, key)
-    failed = sum(r["status"] != "ok" for r in rows)
-    console.print(f"{len(rows)} runs, {failed} not ok; report: {report}")
+    rows = _with_progress("study", len(runs),
+                          lambda progress: run_study(runs, key, out, progress=progress))
+    _summary(rows, write_study_report(out, rows, key))
 
 
 @app.command()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import tempfile
@@ -22,13 +23,32 @@ def _default(obj):
 
 def write_json(path: Path, data) -> Path:
     """Write ``data`` as JSON to ``path`` atomically (temp file + rename); returns the path."""
+    text = json.dumps(data, indent=2, default=_default, allow_nan=True) + "\n"
+    return atomic_write(path, text.encode())
+
+
+def write_npz(path: Path, **arrays) -> Path:
+    """Compressed .npz of ``arrays``, written atomically."""
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    return atomic_write(path, buf.getvalue())
+
+
+def write_failure(folder: Path, scn, exc: Exception) -> dict:
+    """A failed run's result.json (scenario, status, error); returns its row cells."""
+    write_json(Path(folder) / "result.json", {"scenario": scn.model_dump(mode="json"),
+                                              "status": "failed", "error": str(exc)})
+    return {"status": f"failed: {exc}"}
+
+
+def atomic_write(path: Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` whole or not at all (temp file in the folder + rename)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(data, fh, indent=2, default=_default, allow_nan=True)
-            fh.write("\n")
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -58,14 +58,15 @@ def table1_markdown(rows: list[dict]) -> str:
     lines = [head, "|" + "---|" * (len(TABLE1_HEAD) + 4)]
     for r in table1_rows(rows):
         paper = ref.get((r["eye"], r["trajectory"], r["spacing"]), {})
-        cells = [f"{_fmt(r.get(k))} / {_fmt(paper.get(k))}" for k in TABLE1_KEYS]
+        cells = [f"{fmt_number(r.get(k))} / {fmt_number(paper.get(k))}" for k in TABLE1_KEYS]
         lines.append(f"| {r['eye']} | {r['trajectory']} | {r['spacing']} | "
-                     + " | ".join(cells) + f" | {_fmt(r.get('tre_um_with_cc'))} |")
+                     + " | ".join(cells) + f" | {fmt_number(r.get('tre_um_with_cc'))} |")
     return "\n".join(lines)
 
 
-def _fmt(v) -> str:
-    return "–" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.1f}"
+def fmt_number(v, digits: int = 1) -> str:
+    """A table cell: ``v`` with ``digits`` decimals, "–" for None or a non-finite value."""
+    return "–" if v is None or not np.isfinite(float(v)) else f"{float(v):.{digits}f}"
 
 
 def paired_ttest(without_cc: np.ndarray, with_cc: np.ndarray) -> tuple[float, float]:
@@ -143,9 +144,9 @@ def runs_markdown(rows: list[dict]) -> str:
     lines = ["| run | status | TRE µm | acquisition s | iiOCT pts | sim s | ICP s |",
              "|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['run']} | {r['status']} | {_fmt(r.get('tre_um'))} | "
-                     f"{_fmt(r.get('acquisition_time_s'))} | {_fmt(r.get('n_iioct_points'))} | "
-                     f"{_fmt(r.get('t_simulation_s'))} | {_fmt(r.get('t_icp_s'))} |")
+        lines.append(f"| {r['run']} | {r['status']} | {fmt_number(r.get('tre_um'))} | "
+                     f"{fmt_number(r.get('acquisition_time_s'))} | {fmt_number(r.get('n_iioct_points'))} | "
+                     f"{fmt_number(r.get('t_simulation_s'))} | {fmt_number(r.get('t_icp_s'))} |")
     return "\n".join(lines)
 
 

@@ -24,9 +24,8 @@ import numpy as np
 
 from octreg import OctregError
 
-from .io import write_json
+from .io import atomic_write, write_failure, write_json
 from .schema import ScenarioError, parse
-from .sweep import _atomic_write
 
 CALIBRATION_FIGURES = ("mean_l2_um_manual", "mean_l2_um_automatic", "mean_l2_um_true",
                        "rmse_um_manual", "rmse_um_automatic")
@@ -107,13 +106,6 @@ def run_study(runs, key: str, out: Path, progress: Callable[[int, str], None] = 
     return rows
 
 
-def write_failure(folder: Path, scn, exc: Exception) -> dict:
-    """A failed run's result.json (scenario, status, error) and its row cells."""
-    write_json(folder / "result.json", {"scenario": scn.model_dump(mode="json"),
-                                        "status": "failed", "error": str(exc)})
-    return {"status": f"failed: {exc}"}
-
-
 def _one(scn, folder: Path) -> dict:
     try:
         figures = _figures(scn, folder)
@@ -144,7 +136,7 @@ def write_rows(path: Path, rows: list[dict]) -> None:
     w = csv.DictWriter(buf, fieldnames=columns)
     w.writeheader()
     w.writerows(rows)
-    _atomic_write(path, buf.getvalue().encode())
+    atomic_write(path, buf.getvalue().encode())
 
 
 def summarise(rows: list[dict]) -> list[dict]:

@@ -12,18 +12,15 @@ from __future__ import annotations
 
 import csv
 import io
-import os
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 
 from octreg import OctregError
 
 from .acquire import Acquirer
-from .io import write_json
+from .io import atomic_write, write_failure, write_json, write_npz
 from .record import make_recorder
 from .runner import run
 from .schema import Scenario, load
@@ -96,15 +93,13 @@ def _one(name: str, scn: Scenario, folder: Path, acquirer: Acquirer, rerun: str)
         output = run(scn, acquirer, recorder)
     except OctregError as exc:
         recorder.discard()
-        write_json(folder / "result.json", {"scenario": scn.model_dump(mode="json"),
-                                            "status": "failed", "error": str(exc)})
-        return base | {"status": f"failed: {exc}"}
+        return base | write_failure(folder, scn, exc)
     except BaseException:
         recorder.discard()
         raise
     recorder.close()
     write_json(folder / "result.json", output.figures | {"status": "ok"})
-    _write_npz(folder / "distances.npz", distances=output.distances, in_crop=output.in_crop)
+    write_npz(folder / "distances.npz", distances=output.distances, in_crop=output.in_crop)
     icp_status = output.figures["icp"]["status"]
     status = "ok" if icp_status == "ok" else f"ICP stopped early, pose kept: {icp_status}"
     return base | {"status": status} | _row_figures(output.figures)
@@ -122,22 +117,4 @@ def write_table(path: Path, rows: list[dict]) -> None:
     writer = csv.DictWriter(buf, fieldnames=COLUMNS, extrasaction="ignore")
     writer.writeheader()
     writer.writerows(rows)
-    _atomic_write(path, buf.getvalue().encode())
-
-
-def _write_npz(path: Path, **arrays) -> None:
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
-    _atomic_write(path, buf.getvalue())
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(path, buf.getvalue().encode())

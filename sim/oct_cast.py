@@ -262,11 +262,11 @@ def _primitive_hit(kind: int, o, d, c, R, size) -> np.ndarray:
     return hit(o, d, c - half, c + half, size[:, 0])
 
 
-def ray_cylinder(o: np.ndarray, d: np.ndarray, a, b, r) -> np.ndarray:
-    """Entry distance (N,) of rays o + t d (N, 3) (unit d, origins outside) into capped
-    cylinders of axis a -> b ((3,) or (N, 3)) and radius r (scalar or (N,)) [m]; NaN for a
-    miss. The side of the infinite cylinder if it is entered between the caps, else the cap on
-    the near side (the one at a when the ray runs along a -> b) if hit inside its disc."""
+def _side_hit(o: np.ndarray, d: np.ndarray, a, b, r):
+    """Entry into the side of the infinite cylinder of axis a -> b and radius r, shared by
+    ``ray_cylinder`` and ``ray_capsule``: t (N,) along the ray, y (N,) its axial coordinate
+    times |b - a|, side (N,) bool (entered between a and b), the discriminant h (N,) and
+    |b - a|^2, d . (b - a), (o - a) . (b - a)."""
     ba, oa = b - a, o - a
     baba, bard, baoa = _dot(ba, ba), _dot(d, ba), _dot(oa, ba)
     A = baba - bard ** 2
@@ -274,9 +274,20 @@ def ray_cylinder(o: np.ndarray, d: np.ndarray, a, b, r) -> np.ndarray:
     C = baba * _dot(oa, oa) - baoa ** 2 - r * r * baba
     h = B * B - A * C
     with np.errstate(divide="ignore", invalid="ignore"):
-        ts = (-B - np.sqrt(h)) / A
-        y = baoa + ts * bard
+        t = (-B - np.sqrt(h)) / A
+        y = baoa + t * bard
         side = (h >= 0) & (A > 1e-30 * baba) & (y > 0) & (y < baba)
+    return t, y, side, h, baba, bard, baoa
+
+
+def ray_cylinder(o: np.ndarray, d: np.ndarray, a, b, r) -> np.ndarray:
+    """Entry distance (N,) of rays o + t d (N, 3) (unit d, origins outside) into capped
+    cylinders of axis a -> b ((3,) or (N, 3)) and radius r (scalar or (N,)) [m]; NaN for a
+    miss. The side of the infinite cylinder if it is entered between the caps, else the cap on
+    the near side (the one at a when the ray runs along a -> b) if hit inside its disc."""
+    ba, oa = b - a, o - a
+    ts, y, side, h, baba, bard, baoa = _side_hit(o, d, a, b, r)
+    with np.errstate(divide="ignore", invalid="ignore"):
         cap_b = bard < 0
         tc = (np.where(cap_b, baba, 0.0) - baoa) / bard
         rim = oa + tc[:, None] * d - np.where(cap_b[:, None], ba, 0.0)
@@ -297,24 +308,16 @@ def ray_box(o: np.ndarray, d: np.ndarray, c, R, half) -> np.ndarray:
         t1, t2 = (-half - lo) / ld, (half - lo) / ld
         near = np.nanmax(np.minimum(t1, t2), axis=1)
         far = np.nanmin(np.maximum(t1, t2), axis=1)
-    t = np.where((near <= far) & (near >= 0), near, np.nan)
-    return t
+    return np.where((near <= far) & (near >= 0), near, np.nan)
 
 
 def ray_capsule(o: np.ndarray, d: np.ndarray, a, b, r) -> np.ndarray:
     """Entry distance (N,) of rays o + t d (N, 3) (unit d, origins outside) into capsules of
     axis a -> b ((3,) or (N, 3)) and radius r (scalar or (N,)) [m]; NaN for a miss; a == b is
     a sphere. Cylinder, then the cap on the near side (I. Quilez's capsule intersection)."""
-    ba, oa, ob = b - a, o - a, o - b
-    baba, bard, baoa = _dot(ba, ba), _dot(d, ba), _dot(oa, ba)
-    A = baba - bard ** 2
-    B = baba * _dot(d, oa) - baoa * bard
-    C = baba * _dot(oa, oa) - baoa ** 2 - r * r * baba
-    h = B * B - A * C
+    oa, ob = o - a, o - b
+    tc, y, side, _, _, bard, _ = _side_hit(o, d, a, b, r)
     with np.errstate(divide="ignore", invalid="ignore"):
-        tc = (-B - np.sqrt(h)) / A
-        y = baoa + tc * bard
-        side = (h >= 0) & (A > 1e-30 * baba) & (y > 0) & (y < baba)
         near_a = np.where(np.isfinite(y), y <= 0, bard > 0)
         oc = np.where(near_a[:, None], oa, ob)
         bc = _dot(d, oc)
