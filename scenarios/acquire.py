@@ -1,5 +1,6 @@
 """Simulated acquisitions for a registration scenario, cached so that a sweep makes each scene,
-OCT volume and dense iiOCT scan once.
+OCT volume and dense iiOCT scan once (the dense T1 S1 grid also serves as every run's
+evaluation reference).
 
 Every random draw comes from one stream per purpose, spawned from the scenario seed, so a run
 gives the same figures alone or inside a sweep: the dense S1 scan that S2 and S3 subsample is
@@ -90,6 +91,12 @@ class Acquirer:
             p = pattern(t.name, spacing, scene.eye.onh)
             chosen, seconds = self._scan(scn, p), p.acquisition_time(speed)
         return _cloud(chosen), seconds
+
+    def dense_grid(self, scn: Scenario) -> IioctCloud:
+        """The dense T1 scan at S1 (10 x 10 mm, 50 µm) with the scenario's rig and eye, which
+        seed 000 derives every trajectory from: the evaluation reference. For a T1 S1 run it is
+        the run's own scan."""
+        return _cloud(self._scan(scn, pattern("T1", SPACINGS["S1"], self.scene(scn).eye.onh)))
 
     def _scan(self, scn: Scenario, p) -> IioctScan:
         key = (scn.eye.preset, scn.eye.closed_sky, scn.robot.name, scn.robot.mode, p.name,

@@ -158,8 +158,8 @@ def sweep(trajectory: str = typer.Option(None, help="Trajectories [default: T1,T
           rerun: str = typer.Option("off", help="Rerun recordings: save, spawn or off."),
           scenario: Path = typer.Option(None, help="Study one scenario file instead (with "
                                                    "--vary)."),
-          vary: str = typer.Option(None, help="KEY=V1,V2,...: the key the study varies, e.g. "
-                                              "calibration.n_points=4,9,20."),
+          vary: list[str] = typer.Option([], help="KEY=V1,V2,...: the one key the study "
+                                                  "varies, e.g. calibration.n_points=4,9,20."),
           set_: list[str] = typer.Option([], "--set", help="KEY=VALUE fixed for the study or "
                                                           "the --alpha runs (repeatable)."),
           repeats: int = typer.Option(1, help="Seeds per value (seed, seed + 1, ...).")):
@@ -169,7 +169,7 @@ def sweep(trajectory: str = typer.Option(None, help="Trajectories [default: T1,T
     from .report import write_report
     from .sweep import SweepFilter, plan_runs, sweep as run_sweep
 
-    if scenario is not None or vary is not None:
+    if scenario is not None or vary:
         _study(scenario, vary, set_, repeats, seed, out)
         return
 
@@ -228,14 +228,19 @@ def _fig8(alpha: str, flt, seed: int | None, out: Path, fixed: list[str]) -> Non
     _summary(rows, write_alpha_report(out, rows))
 
 
-def _study(scenario: Path | None, vary: str | None, fixed: list[str], repeats: int,
+def _study(scenario: Path | None, vary: list[str], fixed: list[str], repeats: int,
            seed: int | None, out: Path) -> None:
     from .schema import load
     from .study import parse_assignment, plan_study, run_study, with_value, write_study_report
 
-    if scenario is None or vary is None:
+    if scenario is None or not vary:
         raise typer.BadParameter("a study needs both --scenario FILE and --vary KEY=V1,V2,...",
                                  param_hint="--scenario/--vary")
+    if len(vary) > 1:
+        raise typer.BadParameter(f"a study varies one key, got {len(vary)}: {', '.join(vary)}; "
+                                 "fix the others with --set KEY=VALUE or run one study per key",
+                                 param_hint="--vary")
+    vary = vary[0]
     scn = load(scenario)
     if seed is not None:
         scn = scn.model_copy(update={"seed": seed})

@@ -32,14 +32,16 @@ class RerunRecorder(NullRecorder):
 
     enabled = True
 
-    def __init__(self, name: str, mode: str, rrd_path: Path | None = None):
+    def __init__(self, name: str, mode: str, rrd_path: Path | None = None, port: int = 9876):
+        """mode "spawn" starts a viewer listening on ``port``, or streams to the one (or to a
+        ``rerun --port N --save FILE`` sink) already listening there."""
         import rerun as rr
 
         self._rr = rr
         self.rec = rr.RecordingStream("eyesim", recording_id=name)
         self.rrd_path = Path(rrd_path) if mode == "save" else None
         if mode == "spawn":
-            self.rec.spawn(default_blueprint=blueprint())
+            self.rec.spawn(port=port, default_blueprint=blueprint())
         elif mode == "save":
             Path(rrd_path).parent.mkdir(parents=True, exist_ok=True)
             self.rec.save(str(rrd_path), default_blueprint=blueprint())
@@ -106,6 +108,6 @@ def blueprint():
         collapse_panels=True)
 
 
-def make_recorder(mode: str, name: str, rrd_path: Path | None):
-    """NullRecorder for mode "off", else a RerunRecorder."""
-    return NullRecorder() if mode == "off" else RerunRecorder(name, mode, rrd_path)
+def make_recorder(mode: str, name: str, rrd_path: Path | None, port: int = 9876):
+    """NullRecorder for mode "off", else a RerunRecorder (``port``: the viewer's, for spawn)."""
+    return NullRecorder() if mode == "off" else RerunRecorder(name, mode, rrd_path, port)

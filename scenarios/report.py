@@ -52,16 +52,42 @@ def table1_rows(rows: list[dict]) -> list[dict]:
 
 
 def table1_markdown(rows: list[dict]) -> str:
-    """Table 1 layout: ours / seed 000 in each cell (µm)."""
+    """Table 1 layout: ours / seed 000 in each cell (µm), the CD reduction by CC (%) and the
+    true TRE with CC."""
     ref = reference_table1()
-    head = "| eye | trajectory | spacing | " + " | ".join(TABLE1_HEAD) + " | true TRE CC |"
-    lines = [head, "|" + "---|" * (len(TABLE1_HEAD) + 4)]
+    head = ("| eye | trajectory | spacing | " + " | ".join(TABLE1_HEAD)
+            + " | CD reduction % | true TRE CC |")
+    lines = [head, "|" + "---|" * (len(TABLE1_HEAD) + 5)]
     for r in table1_rows(rows):
         paper = ref.get((r["eye"], r["trajectory"], r["spacing"]), {})
         cells = [f"{fmt_number(r.get(k))} / {fmt_number(paper.get(k))}" for k in TABLE1_KEYS]
+        cells.append(f"{fmt_number(cd_reduction(r), 0)} / {fmt_number(cd_reduction(paper), 0)}")
         lines.append(f"| {r['eye']} | {r['trajectory']} | {r['spacing']} | "
                      + " | ".join(cells) + f" | {fmt_number(r.get('tre_um_with_cc'))} |")
     return "\n".join(lines)
+
+
+def cd_reduction(row: dict) -> float:
+    """How much lower CD is with CC than without [%] (Table 1's "error reduction"), NaN where
+    either is missing."""
+    off, on = row.get("cd_um_without_cc", np.nan), row.get("cd_um_with_cc", np.nan)
+    return 100.0 * (1.0 - on / off) if np.isfinite(off) and np.isfinite(on) and off > 0 \
+        else float("nan")
+
+
+def reference_note(rows: list[dict]) -> str:
+    """Which iiOCT cloud the runs' MFME and CD are measured against, and the crop radii."""
+    refs = sorted({r["evaluation_reference"] for r in rows
+                   if isinstance(r.get("evaluation_reference"), str)})   # failed runs: NaN
+    radii = [r["crop_radius_mm"] for r in rows if np.isfinite(r.get("crop_radius_mm", np.nan))]
+    text = {"dense_grid": "the dense 10 × 10 mm S1 grid scan every trajectory derives from "
+                          "(seed 000)",
+            "trajectory": "each run's own iiOCT cloud"}
+    where = "; ".join(text.get(ref, ref) for ref in refs) or "not recorded"
+    crop = (f" CD crop radius {min(radii):.2f}–{max(radii):.2f} mm about the fovea."
+            if radii else "")
+    return (f"iiOCT fiducials and Chamfer target: {where}.{crop} `cd_um_trajectory` in "
+            "sweep.csv is the CD against the run's own cloud.")
 
 
 def fmt_number(v, digits: int = 1) -> str:
@@ -110,6 +136,7 @@ def write_report(folder: Path) -> Path:
     _write_table1_csv(folder / "table1.csv", table1_rows(rows))
     parts = [f"# eyesim sweep: {len(rows)} runs\n",
              "## Table 1 (seed 000): ours / paper, µm\n", table1_markdown(rows), "",
+             reference_note(rows), "",
              "## Curvature\n", radii_markdown(rows), "", "## Fig. 7: per-point distances\n",
              *_histograms(folder, rows), "## Runs\n", runs_markdown(rows)]
     out = folder / "report.md"
@@ -118,11 +145,12 @@ def write_report(folder: Path) -> Path:
 
 
 def _write_table1_csv(path: Path, rows: list[dict]) -> None:
-    keys = ("eye", "trajectory", "spacing") + TABLE1_KEYS + ("tre_um_without_cc", "tre_um_with_cc")
+    keys = ("eye", "trajectory", "spacing") + TABLE1_KEYS + (
+        "cd_reduction_pct", "tre_um_without_cc", "tre_um_with_cc")
     with open(path, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
         w.writeheader()
-        w.writerows(rows)
+        w.writerows([r | {"cd_reduction_pct": cd_reduction(r)} for r in rows])
 
 
 def radii_markdown(rows: list[dict]) -> str:

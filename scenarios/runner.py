@@ -4,7 +4,10 @@
 The pipeline gets what a rig would have: the segmented OCT surface, the iiOCT cloud from
 measured tip poses and M-scan distances, and landmarks and fiducials picked in each cloud by a
 simulated annotator (the cloud point nearest to the true point plus Gaussian annotation noise,
-as seed 000 picks them among measured points). Truth enters only ``_evaluate``.
+as seed 000 picks them among measured points). The iiOCT side of MFME and CD comes from the
+evaluation reference (``evaluation.reference``): by default the dense T1 S1 grid scan that seed
+000 derives every trajectory from, a measured cloud like the others. Truth enters only the
+true TRE.
 """
 
 from __future__ import annotations
@@ -16,7 +19,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from octreg import (CPDConfig, ICPConfig, Landmarks, PipelineResult, RegistrationConfig,
-                    SurfaceCloud, fit_sphere, nearest_distances, overlap_radius, register, to_zup)
+                    SurfaceCloud, chamfer_distance, fit_sphere, nearest_distances,
+                    overlap_radius, register, to_zup)
 
 from sim.eye_model import retina_mesh
 
@@ -40,6 +44,7 @@ class RunOutput:
     in_crop: np.ndarray
     result: PipelineResult
     target_points: np.ndarray
+    reference_points: np.ndarray
 
 
 def run(scn: Scenario, acquirer: Acquirer | None = None, recorder=None) -> RunOutput:
@@ -49,15 +54,22 @@ def run(scn: Scenario, acquirer: Acquirer | None = None, recorder=None) -> RunOu
     t0 = time.perf_counter()
     oct_cloud = acquirer.oct(scn)
     target_cloud, acquisition_s = acquirer.iioct(scn)
+    reference = (acquirer.dense_grid(scn) if scn.evaluation.reference == "dense_grid"
+                 else target_cloud)
     sim_s = time.perf_counter() - t0
     rngs = streams(scn.seed)
-    source, target = _annotate(scn, oct_cloud, target_cloud, acquirer, rngs)
+    source, target = _annotate(scn, oct_cloud, target_cloud, reference, acquirer, rngs)
     res = register(source, target, pipeline_config(scn))
-    distances, in_crop = _distances(res, target)
+    t0 = time.perf_counter()
+    distances, in_crop, crop_radius = _distances(res, target.landmarks.fovea, reference.points)
+    evaluation = _reference_figures(scn, res, target.landmarks.fovea, reference, crop_radius)
+    evaluation |= _shape_figures(res, distances, in_crop)
     figures = _figures(scn, res, oct_cloud, target_cloud, acquirer, acquisition_s, sim_s)
-    figures |= _shape_figures(res, distances, in_crop)
-    _record(recorder, acquirer, scn, oct_cloud, target_cloud, res, distances)
-    return RunOutput(figures, distances, in_crop, res, target.points)
+    figures["timings_s"]["evaluation"] = time.perf_counter() - t0
+    figures |= evaluation
+    out = RunOutput(figures, distances, in_crop, res, target.points, reference.points)
+    _record(recorder, acquirer, scn, oct_cloud, target_cloud, reference, out)
+    return out
 
 
 def pipeline_config(scn: Scenario) -> RegistrationConfig:
@@ -74,16 +86,20 @@ def pipeline_config(scn: Scenario) -> RegistrationConfig:
                       spacing=cpd.spacing_um * 1e-6, max_iterations=cpd.max_iterations))
 
 
-def _annotate(scn, oct_cloud: OctCloud, target: IioctCloud, acquirer, rngs):
-    """Landmarks and fiducials picked in each cloud by the simulated annotator."""
+def _annotate(scn, oct_cloud: OctCloud, target: IioctCloud, reference: IioctCloud, acquirer,
+              rngs):
+    """Landmarks and fiducials picked by the simulated annotator: in the OCT cloud; on the
+    iiOCT side the landmarks in the run's cloud (they drive the registration) and the
+    fiducials in the evaluation reference (they only evaluate it)."""
     truth = acquirer.scene(scn).truth
     sigma = scn.oct.annotation_noise_um * 1e-6
     world = np.vstack([truth.fovea, truth.onh, truth.fiducials])
     in_oct = to_zup(oct_cloud.cscan.truth.world_to_image(world))
     picks_oct = _pick(oct_cloud.points, in_oct, sigma, rngs["annotate_oct"])
-    picks_iioct = _pick(target.points, world, sigma, rngs["annotate_iioct"])
+    landmarks = _pick(target.points, world[:2], sigma, rngs["annotate_iioct"])
+    fiducials = _pick(reference.points, world[2:], sigma, rngs["annotate_iioct"])
     return (SurfaceCloud(oct_cloud.points, Landmarks(*picks_oct[:2]), picks_oct[2:]),
-            SurfaceCloud(target.points, Landmarks(*picks_iioct[:2]), picks_iioct[2:]))
+            SurfaceCloud(target.points, Landmarks(*landmarks), fiducials))
 
 
 def _pick(cloud: np.ndarray, true_points: np.ndarray, sigma: float, rng) -> np.ndarray:
@@ -92,13 +108,28 @@ def _pick(cloud: np.ndarray, true_points: np.ndarray, sigma: float, rng) -> np.n
     return cloud[cKDTree(cloud).query(aimed)[1]]
 
 
-def _distances(res: PipelineResult, target: SurfaceCloud) -> tuple[np.ndarray, np.ndarray]:
-    """Nearest iiOCT distance (N,) of every registered OCT point, and whether it lies inside
-    the Chamfer crop (the z-parallel cylinder through the iiOCT fovea)."""
-    axis = target.landmarks.fovea[:2]
-    radius = overlap_radius(res.registered, target.points, axis)
+def _distances(res: PipelineResult, fovea: np.ndarray, reference: np.ndarray):
+    """(distances (N,), in_crop (N,), crop radius [m]): the nearest reference distance [m] of
+    every registered OCT point, whether it lies inside the Chamfer crop (the z-parallel
+    cylinder through the annotated iiOCT fovea), and the crop's radius."""
+    axis = fovea[:2]
+    radius = overlap_radius(res.registered, reference, axis)
     in_crop = np.linalg.norm(res.registered[:, :2] - axis, axis=1) <= radius
-    return nearest_distances(res.registered, target.points), in_crop
+    return nearest_distances(res.registered, reference), in_crop, radius
+
+
+def _reference_figures(scn, res: PipelineResult, fovea: np.ndarray, reference: IioctCloud,
+                       crop_radius: float) -> dict:
+    """cd_um: eq. 8 against the evaluation reference in its crop (the pipeline's own figure,
+    against the run's cloud, is cd_um_trajectory); the reference and the crop radius."""
+    own = scn.evaluation.reference == "trajectory"
+    crop = crop_radius if crop_radius > 0 else "auto"        # "auto" explains an empty overlap
+    cd = res.chamfer if own else chamfer_distance(res.registered, reference.points, crop,
+                                                   axis_xy=fovea[:2])
+    return {"cd_um": cd * 1e6, "cd_um_trajectory": res.chamfer * 1e6,
+            "evaluation_reference": scn.evaluation.reference,
+            "n_reference_points": int(len(reference.points)),
+            "crop_radius_mm": crop_radius * 1e3}
 
 
 def _figures(scn, res, oct_cloud, target, acquirer, acquisition_s, sim_s) -> dict:
@@ -113,7 +144,6 @@ def _figures(scn, res, oct_cloud, target, acquirer, acquisition_s, sim_s) -> dic
         "radius_true_mm": truth.radius * 1e3,
         "mfme_um": res.mfme * 1e6,
         "tre_um": float(tre.mean() * 1e6),
-        "cd_um": res.chamfer * 1e6,
         "n_iioct_points": int(len(target.points)),
         "n_iioct_dropouts": int((~target.valid).sum()),
         "n_oct_points": int(len(oct_cloud.points)),
@@ -164,16 +194,20 @@ def _cpd_figures(res: PipelineResult) -> dict | None:
             "jump_um_p99": float(np.percentile(jump, 99)) * 1e6}
 
 
-def _record(rec, acquirer, scn, oct_cloud, target, res, distances) -> None:
+def _record(rec, acquirer, scn, oct_cloud, target, reference, out: RunOutput) -> None:
     """Scene, tip path, clouds per stage, fiducials, distance colouring, a B-scan, figures."""
     if not rec.enabled:
         return
+    res, distances, fig = out.result, out.distances, out.figures
     scene = acquirer.scene(scn)
     mesh = retina_mesh(scene.eye)
     T = scene.T_world_eye
     rec.mesh("/eye/retina", np.asarray(mesh.vertices) @ T[:3, :3].T + T[:3, 3], mesh.faces)
     rec.path("/robot/tip_path", target.scan.motion.positions)
     rec.points("/clouds/iioct", target.points, color=(80, 200, 255))
+    if reference is not target:
+        rec.points("/clouds/iioct_reference", reference.points, color=(150, 150, 255),
+                   radius=10e-6)
     for stage in ("raw", "corrected", "aligned", "registered"):
         rec.points(f"/clouds/oct_{stage}", getattr(res, stage), color=(255, 180, 60))
     rec.points("/clouds/oct_by_distance", res.registered, values=distances)
@@ -182,8 +216,8 @@ def _record(rec, acquirer, scn, oct_cloud, target, res, distances) -> None:
                radius=60e-6)
     volume = oct_cloud.cscan.volume
     rec.image("/oct/bscan", volume[:, :, volume.shape[2] // 2].T)
-    for key, value in (("cd_um", res.chamfer * 1e6), ("mfme_um", res.mfme * 1e6),
-                       ("radius_after_cc_mm", res.sphere_corrected.radius * 1e3)):
-        rec.scalar(f"/metrics/{key}", value)
+    for key in ("cd_um", "mfme_um", "radius_oct_after_cc_mm"):
+        rec.scalar(f"/metrics/{key}", fig[key])
     rec.text("/summary", f"# {scn.name}\nCC: {scn.pipeline.curvature_correction}; "
-                         f"CD {res.chamfer * 1e6:.1f} µm; MFME {res.mfme * 1e6:.1f} µm")
+                         f"CD {fig['cd_um']:.1f} µm; MFME {fig['mfme_um']:.1f} µm "
+                         f"(against the {fig['evaluation_reference']} reference)")

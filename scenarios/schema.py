@@ -77,6 +77,21 @@ class PipelineSection(_Strict):
     cpd: CpdSection = CpdSection()
 
 
+class EvaluationSection(_Strict):
+    """Which iiOCT cloud the iiOCT side of MFME and CD (fiducials, Chamfer target) comes from.
+
+    "dense_grid" (seed 000): the dense 10 x 10 mm S1 grid scan of the same rig and eye, which
+    seed 000 records and derives every trajectory from, "ensuring highly resolved fiducial
+    markers for all robot trajectories and enhancing comparability". A sparse or patchy
+    trajectory is then judged by how well it registers, not by how sparsely it samples: seed
+    000's T2 CD without CC equals T1's (the same crop), and its T2 S3 CD with CC, 53.3 µm, is
+    below the ~70 µm that the 300 µm grid spacing alone would give under eq. 8 against the
+    run's own cloud. "trajectory": the run's own iiOCT cloud (the registration target).
+    """
+
+    reference: Literal["dense_grid", "trajectory"] = "dense_grid"
+
+
 class Scenario(_Strict):
     """One registration run (seed 000)."""
 
@@ -89,6 +104,7 @@ class Scenario(_Strict):
     iioct: IioctSection = IioctSection()
     oct: OctSection = OctSection()
     pipeline: PipelineSection = PipelineSection()
+    evaluation: EvaluationSection = EvaluationSection()
 
 
 class ScenarioError(ValueError):

@@ -60,7 +60,9 @@ def test_cli_study_needs_scenario_and_vary_and_rejects_bad_keys(tmp_path):
     for args in (["--vary", "calibration.n_points=4,9"],
                  ["--scenario", str(BOARD), "--vary", "calibration.n_pts=4,9"],
                  ["--scenario", str(BOARD), "--vary", "calibration.n_points=4",
-                  "--repeats", "0"]):
+                  "--repeats", "0"],
+                 ["--scenario", str(BOARD), "--vary", "calibration.n_points=4,9",
+                  "--vary", "tips.manual_noise_um=0,8"]):
         out = subprocess.run(EYESIM + ["sweep", *args, "--out", str(tmp_path / "s")],
                              capture_output=True, text=True)
         assert out.returncode == 2, out.stderr[-2000:]
