@@ -2,8 +2,9 @@
 histograms with and without CC (Fig. 7) and the paired t-test of those distances.
 
 Input is a sweep folder: ``sweep.csv`` (one row per run, see ``scenarios.sweep``) and, per run,
-``<run>/distances.npz``: the nearest iiOCT distance of every registered OCT point
-(``distances``, in the source's order, so CC off and on pair point by point) and ``in_crop``.
+``<run>/distances.npz``: ``distances``, the distance of every registered OCT point to the
+nearest point of the evaluation reference (the dense iiOCT grid by default), in the source's
+order so that CC off and on pair point by point, and ``in_crop``.
 """
 
 from __future__ import annotations
@@ -115,7 +116,7 @@ def histogram_png(without_cc: np.ndarray, with_cc: np.ndarray, title: str, out: 
     bins = np.linspace(0.0, top, 60)
     ax.hist(without_cc * 1e6, bins=bins, alpha=0.6, label=f"without CC (mean {without_cc.mean() * 1e6:.0f} µm)")
     ax.hist(with_cc * 1e6, bins=bins, alpha=0.6, label=f"with CC (mean {with_cc.mean() * 1e6:.0f} µm)")
-    ax.set_xlabel("distance to the nearest iiOCT point [µm]")
+    ax.set_xlabel("distance to the nearest iiOCT reference point [µm]")
     ax.set_ylabel("OCT points")
     ax.set_title(title)
     ax.legend()
