@@ -25,11 +25,11 @@ from octreg import OctregError
 from .acquire import Acquirer
 from .io import write_failure, write_json, write_npz
 from .report import fmt_number
+from .run_figure import fovea_slice
 from .runner import run
 from .study import with_value, write_rows
 
 COLUMNS = ("mfme_um", "cd_um", "tre_um", "radius_registered_mm", "left_behind_share")
-SLICE_HALF_WIDTH = 60e-6        # [m] points within this of the fovea's y make the Fig. 8 slice
 
 
 def plan_alpha(scenarios: list[tuple[str, object]], alphas: list, cc: bool):
@@ -74,22 +74,13 @@ def _one(scn, folder: Path, acquirer: Acquirer) -> dict:
     f = output.figures
     write_json(folder / "result.json", f | {"status": "ok"})
     fovea = output.result.landmarks_registered.fovea
-    write_npz(folder / "slice.npz", **_slice(output.result.registered, output.target_points,
-                                              fovea))
+    write_npz(folder / "slice.npz", **fovea_slice(output.result.registered,
+                                                   output.target_points, fovea))
     cpd = f.get("cpd") or {}
     t = f["timings_s"]
     return ({"status": "ok"} | {k: f[k] for k in COLUMNS}
             | {"jump_um_p99": cpd.get("jump_um_p99", float("nan")),
                "t_register_s": t.get("cpd", t.get("icp", float("nan")))})
-
-
-def _slice(registered: np.ndarray, target: np.ndarray, fovea: np.ndarray) -> dict:
-    """Points of both clouds within SLICE_HALF_WIDTH of the fovea's y, as (x, z) [m]."""
-    def cut(p):
-        keep = np.abs(p[:, 1] - fovea[1]) <= SLICE_HALF_WIDTH
-        return p[keep][:, [0, 2]].astype(np.float32)
-
-    return {"registered": cut(registered), "iioct": cut(target)}
 
 
 def write_alpha_report(folder: Path, rows: list[dict]) -> Path:

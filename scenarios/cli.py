@@ -111,11 +111,13 @@ def _run_file(file: Path, out: Path | None, seed: int | None, rerun: str,
 
 
 def _registration(scn, out: Path, recorder) -> None:
+    from .run_figure import registration_png
     from .runner import run
 
     output = run(scn, recorder=recorder)
     write_json(out / "result.json", output.figures | {"status": "ok"})
     console.print(_run_table(output.figures))
+    console.print(f"picture: {registration_png(output, out / 'registration.png')}")
 
 
 def _calibration(scn, out: Path, recorder, status) -> None:

@@ -35,9 +35,11 @@ LEFT_BEHIND = 100e-6     # [m] a registered OCT point this far from every iiOCT 
 
 @dataclass(frozen=True)
 class RunOutput:
-    """figures: the result.json content; distances: (N,) nearest iiOCT distance [m] of every
-    registered OCT point, in the source's order (paired across CC off/on); in_crop: (N,) those
-    inside the Chamfer crop (Fig. 7)."""
+    """figures: the result.json content; distances: (N,) distance [m] of every registered OCT
+    point to the nearest iiOCT reference point, in the source's order (paired across CC
+    off/on); in_crop: (N,) those inside the Chamfer crop (Fig. 7); target_points,
+    reference_points: the run's iiOCT cloud and the evaluation reference (M, 3) [m];
+    crop_axis: (2,) x, y of the crop's axis [m] (the annotated iiOCT fovea)."""
 
     figures: dict
     distances: np.ndarray
@@ -45,6 +47,7 @@ class RunOutput:
     result: PipelineResult
     target_points: np.ndarray
     reference_points: np.ndarray
+    crop_axis: np.ndarray
 
 
 def run(scn: Scenario, acquirer: Acquirer | None = None, recorder=None) -> RunOutput:
@@ -67,7 +70,8 @@ def run(scn: Scenario, acquirer: Acquirer | None = None, recorder=None) -> RunOu
     figures = _figures(scn, res, oct_cloud, target_cloud, acquirer, acquisition_s, sim_s)
     figures["timings_s"]["evaluation"] = time.perf_counter() - t0
     figures |= evaluation
-    out = RunOutput(figures, distances, in_crop, res, target.points, reference.points)
+    out = RunOutput(figures, distances, in_crop, res, target.points, reference.points,
+                    target.landmarks.fovea[:2].copy())
     _record(recorder, acquirer, scn, oct_cloud, target_cloud, reference, out)
     return out
 

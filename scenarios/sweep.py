@@ -28,9 +28,9 @@ from .schema import Scenario, load
 SCENARIO_DIR = Path(__file__).parent / "registration"
 COLUMNS = ("run", "eye", "trajectory", "spacing", "cc", "status", "mfme_um", "cd_um", "tre_um",
            "cd_um_trajectory", "crop_radius_mm", "evaluation_reference", "radius_iioct_mm",
-           "radius_oct_before_cc_mm", "radius_oct_after_cc_mm", "n_iioct_points", "acquisition_time_s", "t_simulation_s", "t_sphere_fit_s",
-           "t_curvature_correction_s", "t_initial_alignment_s", "t_icp_s", "t_metrics_s",
-           "t_evaluation_s")
+           "radius_oct_before_cc_mm", "radius_oct_after_cc_mm", "n_iioct_points",
+           "acquisition_time_s", "t_simulation_s", "t_sphere_fit_s", "t_curvature_correction_s",
+           "t_initial_alignment_s", "t_icp_s", "t_metrics_s", "t_evaluation_s")
 
 
 @dataclass(frozen=True)

@@ -50,6 +50,8 @@ def test_run_writes_result(tmp_path: Path):
     assert out.returncode == 0, out.stderr[-2000:]
     data = json.loads((tmp_path / "r" / "result.json").read_text())
     assert data["scenario"]["name"] == "model_eye T2 S3" and data["cd_um"] > 0
+    picture = (tmp_path / "r" / "registration.png").read_bytes()
+    assert picture[:8] == b"\x89PNG\r\n\x1a\n" and len(picture) > 50_000
 
 
 def test_bad_input_exits_2_without_partial_results(tmp_path: Path):
