@@ -24,9 +24,8 @@ import sim  # noqa: F401  (headless rendering backend, before dm_control)
 import numpy as np
 
 from sim.calib_render import render_calibration
-from sim.calib_scene import TARGET_CENTER, build_calibration_scene, image_at
+from sim.calib_scene import TARGET_CENTER, build_calibration_scene, image_at, move_to
 from sim.calib_truth import tip_truth
-from sim.motion import servo_to
 
 VOLUME_TARGET_S, ACQUISITION_TARGET_S = 3.0, 90.0
 N_CALIBRATION, N_TARGETS = 9, 10
@@ -72,8 +71,7 @@ def time_acquisition() -> None:
         del cscan
     for p in _targets(scene, truth, rng):
         t0 = time.perf_counter()
-        back = servo_to(scene.rig, home, rng, q0=scene.q)                # base position
-        scene.set_q(back.q)
+        move_to(scene, home, rng)                                        # base position
         servo_s += time.perf_counter() - t0
         (cscan, servo), dt = _timed(image_at, scene, p, rng)
         errors.append(servo.truth_error)

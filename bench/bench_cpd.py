@@ -223,7 +223,7 @@ def main(repeats: int, skip_pycpd: bool, skip_probreg: bool) -> None:
     print("max |displacement| (x, y, z) of the exact runs [mm]: alpha isotropic "
           f"{_axis_max(ref['T'] - Y)}, lateral-penalised {_axis_max(lateral_ref['T'] - Y)}")
     sweep(Y, ours, refs)
-    transfer(Y, dense, X)
+    transfer(Y, dense, X, ours[MAIN_ALPHA_MM]["T"] - Y)
     print(f"anchors: <= 0.5 s and <= 1 GiB here; seed 000 CPD 7.9-63.2 s (i5 laptop); "
           f"load now {os.getloadavg()[0]:.2f}")
 
@@ -244,11 +244,11 @@ def sweep(Y, ours: dict, refs: dict) -> None:
               f"{np.abs(ref['T'] - Y).max() * 1e3:>13.3f}")
 
 
-def transfer(Y, dense, X) -> None:
-    """Seed 000's dense transfer: the 4 nearest downsampled points, distance-weighted."""
-    r = octreg_cpd.cpd_nonrigid(Y, X, MAIN_ALPHA_MM * 1e6, BETA, tolerance=TOLERANCE)
+def transfer(Y, dense, X, displacement) -> None:
+    """Seed 000's dense transfer: the 4 nearest downsampled points, distance-weighted, of the
+    (M, 3) ``displacement`` [m] of the source Y (M, 3) by eyesim's CPD at MAIN_ALPHA_MM."""
     t0 = time.perf_counter()
-    moved = octreg_cpd.transfer_displacements(dense, Y, r.displacement)
+    moved = octreg_cpd.transfer_displacements(dense, Y, displacement)
     dt = time.perf_counter() - t0
     from scipy.spatial import cKDTree
     d, _ = cKDTree(X).query(moved)

@@ -125,6 +125,14 @@ def _real(value, name: str) -> float:
     return float(value)
 
 
+def _positive(value, name: str, expected: str = "a positive finite value") -> float:
+    """``value`` as a float when it is a finite real > 0, else OctregError "<name>: expected
+    <expected>, got <value>" (``_real``'s error when it is no real number)."""
+    if not (np.isfinite(_real(value, name)) and value > 0):
+        raise OctregError(f"{name}: expected {expected}, got {value}")
+    return float(value)
+
+
 def _is_integer(value) -> bool:
     return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
 
@@ -133,11 +141,9 @@ def lateral_alpha(alpha_z: float, ratio: float) -> tuple[float, float, float]:
     """(alpha_x, alpha_y, alpha_z) = (ratio alpha_z, ratio alpha_z, alpha_z) [m^-2] for
     ``cpd_nonrigid``: lateral displacement penalised ``ratio`` times more than displacement
     along z (ratio > 1 favours depth; module docstring for how large it has to be)."""
-    for name, value in (("alpha_z", alpha_z), ("ratio", ratio)):
-        if not (np.isfinite(_real(value, name)) and value > 0):
-            raise OctregError(f"{name}: expected a positive finite value, got {value}")
-    lateral = float(ratio) * float(alpha_z)
-    return (lateral, lateral, float(alpha_z))
+    alpha_z, ratio = _positive(alpha_z, "alpha_z"), _positive(ratio, "ratio")
+    lateral = ratio * alpha_z
+    return (lateral, lateral, alpha_z)
 
 
 def _alpha_vector(alpha) -> np.ndarray:
@@ -147,10 +153,8 @@ def _alpha_vector(alpha) -> np.ndarray:
     except ValueError:                               # ragged nesting
         values = np.empty(0, dtype=object)
     if values.ndim == 0:
-        if not (np.isfinite(_real(alpha, "alpha")) and alpha > 0):
-            raise OctregError(f"alpha: expected a positive finite value [m^-2] (or three, one "
-                              f"per axis), got {alpha}")
-        return np.full(3, float(alpha))
+        return np.full(3, _positive(alpha, "alpha", "a positive finite value [m^-2] (or "
+                                                    "three, one per axis)"))
     if values.shape != (3,) or values.dtype.kind not in "iuf":
         raise OctregError(f"alpha: expected a real or a (3,) sequence of reals (alpha_x, "
                           f"alpha_y, alpha_z) [m^-2], got {alpha!r}")
@@ -161,8 +165,7 @@ def _alpha_vector(alpha) -> np.ndarray:
 
 
 def _check_parameters(beta, max_iterations, tolerance, w) -> None:
-    if not (np.isfinite(_real(beta, "beta")) and beta > 0):
-        raise OctregError(f"beta: expected a positive finite value [m], got {beta}")
+    _positive(beta, "beta", "a positive finite value [m]")
     if not _is_integer(max_iterations) or max_iterations < 1:
         raise OctregError(f"max_iterations: expected an integer >= 1, got {max_iterations!r}")
     if not (np.isfinite(_real(tolerance, "tolerance")) and tolerance >= 0):
@@ -292,8 +295,7 @@ def voxel_downsample(points, spacing: float = 300e-6) -> np.ndarray:
     """Centroids of the points in each cubic voxel of edge ``spacing`` [m] (grid anchored at the
     cloud's minimum corner), ordered by voxel index: (V, 3) [m]."""
     P = as_points(points, "points")
-    if not (np.isfinite(_real(spacing, "spacing")) and spacing > 0):
-        raise OctregError(f"spacing: expected a positive voxel edge [m], got {spacing}")
+    _positive(spacing, "spacing", "a positive voxel edge [m]")
     keys = np.floor((P - P.min(axis=0)) / spacing).astype(np.int64)
     _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
     sums = np.zeros((len(counts), 3))

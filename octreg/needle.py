@@ -164,19 +164,20 @@ class ThresholdTipDetector:
         vol, size = check_volume(volume), as_voxel_size(voxel_size)
         bright = vol >= self.threshold
         roi = self._region(bright, size)
-        found = None if roi is None else self._search(bright[roi], size, self.min_voxels)
+        found = None if roi is None else self._search(
+            bright[roi], size, self.min_voxels, tuple(s.start for s in roi))
         if found is None or found[0] is None:      # no coarse pass, or it missed the needle
-            roi = tuple(slice(0, n) for n in bright.shape)
             found = self._search(bright, size, self.min_voxels)
         best, share, (labels, n, parts) = found
         if best is None:
             raise NeedleNotFoundError(self._not_found(int(bright.sum()), labels, n, parts))
-        corner = np.array([s.start for s in roi])
-        return _tip_of(best.shifted(corner, size), vol.shape, size, share, self.border_voxels)
+        return _tip_of(best, vol.shape, size, share, self.border_voxels)
 
-    def _search(self, bright: np.ndarray, size: np.ndarray, min_voxels: int):
-        """Steps 2-3 on a (U, V, W) bool mask: (the needle component or
-        None, its share, (labels, count, components)) for the error message."""
+    def _search(self, bright: np.ndarray, size: np.ndarray, min_voxels: int,
+                corner: tuple[int, int, int] = (0, 0, 0)):
+        """Steps 2-3 on a (U, V, W) bool mask, the part of the whole volume from voxel
+        ``corner`` (3,) int on: (the needle component or None, its share, (labels, count,
+        components)) for the error message; components in whole-volume indices and [m]."""
         tolerance = max(self.layer_tolerance, 1.5 * size[1])
         if self.remove_layers and self.layers == "first":
             bright = bright & ~flat_layer_mask(bright, size, self.layer_window, tolerance)
@@ -184,7 +185,7 @@ class ThresholdTipDetector:
             bright = shadow_caster_mask(bright, size, self.layer_window, tolerance,
                                         max(self.shadow_band, size[1]))
         labels, n = ndimage.label(bright, structure=_CONNECTIVITY)
-        parts = _components(labels, size, min_voxels)
+        parts = _components(labels, size, min_voxels, corner)
         needles = [c for c in parts if c.elongation >= self.min_elongation]
         if not needles:
             return None, 0.0, (labels, n, parts)
@@ -238,21 +239,18 @@ class _Component:
     def n_voxels(self) -> int:
         return len(self.points)
 
-    def shifted(self, corner: np.ndarray, size: np.ndarray) -> _Component:
-        """The component found in a sub-volume whose first voxel is ``corner`` (3,) int."""
-        offset = corner * size
-        return _Component(self.points + offset, self.index + corner, self.centroid + offset,
-                          self.axis, self.elongation)
 
-
-def _components(labels: np.ndarray, size: np.ndarray, min_voxels: int) -> list[_Component]:
-    """PCA of every labelled component with >= min_voxels voxels."""
+def _components(labels: np.ndarray, size: np.ndarray, min_voxels: int,
+                corner=(0, 0, 0)) -> list[_Component]:
+    """PCA of every labelled component with >= min_voxels voxels of ``labels`` (U, V, W), the
+    part of the whole volume from voxel ``corner`` (3,) int on; indices and points [m] are
+    the whole volume's."""
     counts = np.bincount(labels.ravel())
     out = []
     for k, sl in enumerate(ndimage.find_objects(labels), start=1):
         if sl is None or counts[k] < min_voxels:
             continue
-        idx = np.argwhere(labels[sl] == k) + np.array([s.start for s in sl])
+        idx = np.argwhere(labels[sl] == k) + (np.array([s.start for s in sl]) + corner)
         p = idx * size
         c = p.mean(axis=0)
         evals, evecs = np.linalg.eigh(np.cov((p - c).T))

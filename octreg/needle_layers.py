@@ -29,20 +29,16 @@ def flat_layer_mask(bright: np.ndarray, voxel_size: np.ndarray, window: float,
     touching the layer from below keeps all but its top.
     """
     size = _checked(bright, voxel_size, "flat_layer_mask")
-    n_v = bright.shape[1]
-    any_bright = bright.any(axis=1)
-    first = np.where(any_bright, np.argmax(bright, axis=1), n_v)            # (U, W)
+    first, any_bright, run = _first_run(bright)
     surface = _local_median(first, size, window, bright.shape)
     on_layer = any_bright & (np.abs(first - surface) * size[1] <= tolerance)
-    v = np.arange(n_v)[None, :, None]
-    start = first[:, None, :]
-    run = np.logical_and.accumulate(bright | (v < start), axis=1) & (v >= start)
     run &= on_layer[:, None, :]
     if not on_layer.any():
         return run
     # a needle touching the layer extends the run; cut it at the layer's own thickness
     thickness = np.percentile(run.sum(axis=1)[on_layer], _LAYER_RUN_PERCENTILE)
-    return run & (v < start + np.ceil(thickness))
+    v = np.arange(bright.shape[1])[None, :, None]
+    return run & (v < first[:, None, :] + np.ceil(thickness))
 
 
 def shadow_caster_mask(bright: np.ndarray, voxel_size: np.ndarray, window: float,
@@ -56,15 +52,25 @@ def shadow_caster_mask(bright: np.ndarray, voxel_size: np.ndarray, window: float
     """
     size = _checked(bright, voxel_size, "shadow_caster_mask")
     n_v = bright.shape[1]
-    any_bright = bright.any(axis=1)
-    last = np.where(any_bright, n_v - 1 - np.argmax(bright[:, ::-1, :], axis=1), -1)
+    first, any_bright, run = _first_run(bright[:, ::-1, :])   # the last run, seen from below
+    last, run = n_v - 1 - first, run[:, ::-1, :]                # -1 where none
     ref = _local_median(last, size, window, bright.shape)
     caster = any_bright & ((ref - last) * size[1] > tolerance)
     v = np.arange(n_v)[None, :, None]
-    end = last[:, None, :]
-    below_or_bright = (bright | (v > end))[:, ::-1, :]
-    run = np.logical_and.accumulate(below_or_bright, axis=1)[:, ::-1, :] & (v <= end)
-    return run & caster[:, None, :] & (v > end - band / size[1])
+    return run & caster[:, None, :] & (v > last[:, None, :] - band / size[1])
+
+
+def _first_run(bright: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The first bright run of every A-scan of a (U, V, W) bool mask: (first (U, W) int, the
+    V index of its first bright voxel (V where none), any_bright (U, W) bool, run (U, V, W)
+    bool)."""
+    n_v = bright.shape[1]
+    any_bright = bright.any(axis=1)
+    first = np.where(any_bright, np.argmax(bright, axis=1), n_v)
+    v = np.arange(n_v)[None, :, None]
+    start = first[:, None, :]
+    run = np.logical_and.accumulate(bright | (v < start), axis=1) & (v >= start)
+    return first, any_bright, run
 
 
 def _checked(bright: np.ndarray, voxel_size, name: str) -> np.ndarray:

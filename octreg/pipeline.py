@@ -176,8 +176,7 @@ class PipelineResult:
         p = as_points(points, "map_points")
         if self.curvature_map is not None:
             p = self.curvature_map(p)
-        p = transform_points(self.T_target_source, p)
-        return p if self.nonrigid is None else self.nonrigid(p)
+        return _moved(p, self.T_target_source, self.nonrigid)
 
 
 class _Clock:
@@ -221,14 +220,16 @@ def register(source: SurfaceCloud, target: SurfaceCloud,
         cpd, nonrigid = _cpd(aligned, target.points, config.cpd)
         T, deform = T_init, nonrigid
     clock.lap(config.method)
-    # 5. metrics (eqs. 7–8)
-    registered = _moved(corrected, T, deform)
-    fid = _moved(extra[2:], T, deform) if source.fiducials is not None else None
-    error = mfme(fid, target.fiducials) if fid is not None and target.fiducials is not None else None
+    # 5. metrics (eqs. 7–8); cloud, landmarks and fiducials moved in one pass
+    moved = _moved(np.vstack([corrected, extra]), T, deform)
+    registered, extra_reg = moved[:len(corrected)], moved[len(corrected):]
+    fid = extra_reg[2:] if source.fiducials is not None else None
+    error = (mfme(fid, target.fiducials)
+             if fid is not None and target.fiducials is not None else None)
     cd = chamfer_distance(registered, target.points, config.chamfer_crop,
                           axis_xy=target.landmarks.fovea[:2])
     clock.lap("metrics")
-    lm = Landmarks.from_array(_moved(extra[:2], T, deform))
+    lm = Landmarks.from_array(extra_reg[:2])
     return PipelineResult(
         config=config, sphere_source=sphere_src, sphere_target=sphere_tgt,
         sphere_corrected=sphere_cc, curvature_map=cmap, raw=source.points, corrected=corrected,

@@ -23,11 +23,11 @@ import numpy as np
 from octreg import OctregError
 
 from .acquire import Acquirer
-from .io import write_failure, write_json, write_npz
+from .io import write_csv, write_failure, write_json, write_npz
 from .report import fmt_number
-from .run_figure import fovea_slice
+from .run_figure import fovea_slice, plot_slice
 from .runner import run
-from .study import with_value, write_rows
+from .study import with_value, with_values
 
 COLUMNS = ("mfme_um", "cd_um", "tre_um", "radius_registered_mm", "left_behind_share")
 
@@ -37,11 +37,10 @@ def plan_alpha(scenarios: list[tuple[str, object]], alphas: list, cc: bool):
     scenario: the baseline first, then CPD at every alpha with CC on or off."""
     runs = []
     for stem, scn in scenarios:
-        base = with_value(with_value(scn, "pipeline.method", "icp"),
-                          "pipeline.curvature_correction", True)
+        base = with_values(scn, {"pipeline.method": "icp",
+                                 "pipeline.curvature_correction": True})
         runs.append((f"{stem}_cc_icp", stem, None, base))
-        cpd = with_value(with_value(scn, "pipeline.method", "cpd"),
-                         "pipeline.curvature_correction", cc)
+        cpd = with_values(scn, {"pipeline.method": "cpd", "pipeline.curvature_correction": cc})
         for a in alphas:
             checked = with_value(cpd, "pipeline.cpd.alpha_per_um2", a)
             runs.append((f"{stem}_cpd_alpha{_tag(a)}{'_cc' if cc else ''}", stem, a, checked))
@@ -62,7 +61,7 @@ def run_alpha(runs, out: Path, progress: Callable[[int, str], None] = lambda i, 
                      "cc": scn.pipeline.curvature_correction,
                      "alpha_per_um2": "" if alpha is None else _tag(alpha)}
                     | _one(scn, out / name, acquirer))
-        write_rows(out / "alpha.csv", rows)
+        write_csv(out / "alpha.csv", rows)
     return rows
 
 
@@ -117,7 +116,7 @@ def _table(rows: list[dict]) -> str:
 def _label(r: dict) -> str:
     if r["method"] == "icp":
         return "CC + ICP"
-    return f"CPD α = {r['alpha_per_um2']}{' + CC' if r['cc'] in (True, 'True') else ''}"
+    return f"CPD α = {r['alpha_per_um2']}{' + CC' if r['cc'] else ''}"
 
 
 def _best(rows: list[dict]) -> set[str]:
@@ -143,11 +142,7 @@ def _plot(folder: Path, stem: str, rows: list[dict]) -> None:
     fig, axes = plt.subplots(1, len(ok), figsize=(3.2 * len(ok), 3.0), dpi=110, sharey=True,
                              squeeze=False)
     for ax, r in zip(axes[0], ok):
-        s = np.load(folder / r["run"] / "slice.npz")
-        ax.plot(s["iioct"][:, 0] * 1e3, s["iioct"][:, 1] * 1e3, ".", ms=1, color="tab:blue",
-                label="iiOCT")
-        ax.plot(s["registered"][:, 0] * 1e3, s["registered"][:, 1] * 1e3, ".", ms=1,
-                color="tab:orange", label="OCT registered")
+        plot_slice(ax, np.load(folder / r["run"] / "slice.npz"), iioct_label="iiOCT")
         ax.set_title(f"{_label(r)}\nMFME {r['mfme_um']:.0f} µm", fontsize=8)
         ax.set_xlabel("x [mm]")
     axes[0][0].set_ylabel("z [mm]")

@@ -20,9 +20,9 @@ import numpy as np
 from octreg import NeedleNotFoundError, ThresholdTipDetector, calibration_positions, locate_tip
 from sim.calib_render import CalibCScan, render_calibration
 from sim.calib_scene import (CalibScene, CalibSceneSpec, build_calibration_scene, encoder_tip,
-                             image_at)
+                             image_at, move_to)
 from sim.calib_truth import TipTruth, tip_truth
-from sim.motion import servo_to
+from sim.frames import apply as _apply
 
 from .acquire import streams
 from .calib_schema import CalibrationScenario
@@ -35,13 +35,12 @@ RETRACT = 0.6e-3        # [m] the base position: tip this far outside the field 
 @dataclass(frozen=True)
 class Shot:
     """One robot position and its volume. encoder: (3,) tip from the encoders, base frame [m];
-    tips: source -> (3,) tip found in the volume, oct frame [m] (NaN: not found); error: why
-    the detector found none (or ""); bscan: (V, U) uint8 B-scan through the true tip;
-    servo_error: |goal - tip| after settling [m] (truth); truth: the exact tip (evaluation)."""
+    tips: source -> (3,) tip found in the volume, oct frame [m] (NaN: not found); bscan:
+    (V, U) uint8 B-scan through the true tip, at W index bscan_w; servo_error: |goal - tip|
+    after settling [m] (truth); truth: the exact tip (evaluation)."""
 
     encoder: np.ndarray
     tips: dict
-    error: str
     bscan: np.ndarray
     bscan_w: int
     servo_error: float
@@ -49,7 +48,8 @@ class Shot:
 
 
 class CalibRig:
-    """The scene of a calibration scenario with its random streams and tip finders."""
+    """The scene of a calibration scenario with its random streams and tip finders; home:
+    (3,) world base position of the tip [m] (``retracted``)."""
 
     def __init__(self, scn: CalibrationScenario):
         self.scn = scn
@@ -63,6 +63,7 @@ class CalibRig:
                                              layers=scn.tips.layers,
                                              layer_tolerance=scn.tips.layer_tolerance_um * 1e-6)
         self.voxel = self.scene.scanner.voxel_size
+        self.home = retracted(self.scene, scn)
         self.volumes = 0
 
     def _servo(self) -> dict:
@@ -75,17 +76,17 @@ class CalibRig:
         cscan, servo = image_at(self.scene, goal_world, self.rng["motion"], **self._servo())
         self.volumes += 1
         truth = tip_truth(self.scene, cscan)
-        tips, error = {}, ""
+        tips = {}
         if "manual" in sources:
             tips["manual"] = self.annotate(truth.top_displayed)
         if "automatic" in sources:
             try:
                 tips["automatic"] = locate_tip(cscan.volume, self.voxel, self.detector).tip
-            except NeedleNotFoundError as exc:
-                tips["automatic"], error = np.full(3, np.nan), str(exc)
+            except NeedleNotFoundError:
+                tips["automatic"] = np.full(3, np.nan)
         w = int(np.clip(round(truth.top_displayed[2] / self.voxel[2]), 0,
                         cscan.volume.shape[2] - 1))
-        return Shot(encoder_tip(self.scene, servo), tips, error,
+        return Shot(encoder_tip(self.scene, servo), tips,
                     np.ascontiguousarray(cscan.volume[:, :, w].T), w, servo.truth_error, truth)
 
     def annotate(self, shown: np.ndarray) -> np.ndarray:
@@ -95,10 +96,8 @@ class CalibRig:
         return np.rint(aimed / self.voxel) * self.voxel
 
     def retract(self) -> None:
-        """Back to the base position (tip outside the field, see ``retracted``)."""
-        servo = servo_to(self.scene.rig, retracted(self.scene, self.scn), self.rng["motion"],
-                         q0=self.scene.q, **self._servo())
-        self.scene.set_q(servo.q)
+        """Back to the base position ``home`` (tip outside the field, see ``retracted``)."""
+        move_to(self.scene, self.home, self.rng["motion"], **self._servo())
 
     def image(self) -> CalibCScan:
         """A volume of the scene as it is."""
@@ -122,7 +121,7 @@ def calibration_goals(scene: CalibScene, scn: CalibrationScenario,
     """(n_points, 3) world goals [m]: points in general position in the working band."""
     lower, upper = working_band(scene, scn)
     p = calibration_positions(scn.calibration.n_points, lower, upper, rng)
-    return p @ scene.T_world_oct[:3, :3].T + scene.T_world_oct[:3, 3]
+    return _apply(scene.T_world_oct, p)
 
 
 def retracted(scene: CalibScene, scn: CalibrationScenario) -> np.ndarray:

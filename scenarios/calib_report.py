@@ -6,27 +6,31 @@ per-target errors as a picture, the B-scan of a reached target (Fig. 4), and the
 from __future__ import annotations
 
 import csv
+from collections.abc import Mapping
+from functools import cache
 from importlib.resources import files
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 
+from .calib_schema import TIP_SOURCES
 from .report import fmt_number
 
-_PAPER_TARGET = {"board": "board", "retina": "retina"}
 _AXES = ("U", "V", "W", "L2")
 
 
-def reference_tables() -> dict[tuple[str, str, str], list[float]]:
-    """Seed 001's tables keyed by (target, tip, table): I_mean -> [U, V, W, L2 voxels, U, V,
-    W, L2 µm]; II_rmse -> [U, V, W, L2 µm]."""
+@cache
+def reference_tables() -> Mapping[tuple[str, str, str], tuple[float, ...]]:
+    """Seed 001's tables keyed by (target, tip, table): I_mean -> (U, V, W, L2 voxels, U, V,
+    W, L2 µm); II_rmse -> (U, V, W, L2 µm). Read once, read-only."""
     text = files("scenarios").joinpath("reference/seed001_tables.csv").read_text()
     out = {}
     for r in csv.DictReader(text.splitlines()):
         keys = ("u_vox", "v_vox", "w_vox", "l2_vox", "u_um", "v_um", "w_um", "l2_um")
-        vals = [float(r[k]) for k in keys if r[k] != ""]
+        vals = tuple(float(r[k]) for k in keys if r[k] != "")
         out[(r["target"], r["tip"], r["table"])] = vals
-    return out
+    return MappingProxyType(out)
 
 
 def _rows(f: dict) -> list[tuple[str, dict, str | None]]:
@@ -36,7 +40,7 @@ def _rows(f: dict) -> list[tuple[str, dict, str | None]]:
     for label, table in f["tables"].items():
         if label.endswith("_exact_tip"):
             continue
-        tip = label if label in ("manual", "automatic") else None
+        tip = label if label in TIP_SOURCES else None
         rows.append((label, table, tip))
         rows.append((f"{label}, exact tip", f["tables"][f"{label}_exact_tip"], None))
         rows.append((f"{label}, true (physical)", f["true"][label], None))
@@ -46,7 +50,7 @@ def _rows(f: dict) -> list[tuple[str, dict, str | None]]:
 def tables_markdown(f: dict) -> str:
     """Tables I and II of one calibration run: ours, and the paper's where it has the row."""
     ref = reference_tables()
-    target = _PAPER_TARGET[f["target"]]
+    target = f["target"]
     head1 = ("| tips | U vox | V vox | W vox | L2 vox | U µm | V µm | W µm | L2 µm | n |\n"
              "|---|---|---|---|---|---|---|---|---|---|")
     head2 = ("| tips | U µm | V µm | W µm | L2 µm |\n|---|---|---|---|---|")
@@ -168,13 +172,13 @@ def save_run(folder: Path, out) -> list[Path]:
     folder.mkdir(parents=True, exist_ok=True)
     f = out.figures
     pictures = [errors_png(f, folder / "errors.png").name]
-    for label, shots in out.passes.items():
-        if not shots:
+    for label, p in out.passes.items():
+        if not p.shots:
             continue
-        s, t = shots[0], out.targets.image[0] * 1e6
+        s, t = p.shots[0], out.targets.image[0] * 1e6
         marks = {"target": (t[0], t[1]),
                  "true tip": tuple(s.truth.top_displayed[:2] * 1e6)}
-        found = s.tips[label.split("_")[0]]
+        found = s.tips[p.source]
         if np.isfinite(found).all():
             marks["found tip"] = tuple(found[:2] * 1e6)
         name = f"bscan_{label}_target0.png"

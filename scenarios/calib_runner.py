@@ -19,13 +19,15 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from octreg import (AffineMap, TooFewPointsError, cscan_surface, dewarp,
                     fit_affine_lm, local_surface)
+from octreg.calibration import MODELS
 from octreg.refraction import OCT_BEAM
+from sim.frames import apply as _apply
 
 from .calib_acquire import CalibRig, Shot, calibration_goals
 from .calib_eval import detection_errors, error_table
@@ -37,10 +39,22 @@ from .record import NullRecorder
 SURFACE_NEIGHBOURS = 48      # segmented surface points per local plane (dewarping)
 
 
+@dataclass(frozen=True)
+class Pass:
+    """One targeting pass: label (its key in the tables), the tip source whose map it moves
+    with and whose tips it finds, dewarp (goals dewarped below the surface), and its shots:
+    one Shot per target (empty until run)."""
+
+    label: str
+    source: str
+    dewarp: bool
+    shots: tuple[Shot, ...] = ()
+
+
 @dataclass
 class CalibOutput:
-    """figures: the result.json content; shots: calibration Shot list and, per pass label,
-    the target Shot list; targets: the picks; planning_bscan: (V, U) uint8."""
+    """figures: the result.json content; calibration: the calibration Shot list; passes:
+    label -> Pass (with its target Shots); targets: the picks; planning_bscan: (V, U) uint8."""
 
     figures: dict
     calibration: list
@@ -66,18 +80,15 @@ def run_calibration(scn: CalibrationScenario, recorder=None,
     rig.retract()
     planning = rig.image()
     targets = pick_targets(rig.scene, planning, scn, rig.rng["pick"])
-    surface = _surface(planning.volume, rig.voxel, scn) if targets.below_surface.any() else None
+    plan = _passes(scn, targets)
+    goals = _pass_goals(plan, targets, planning.volume, rig)
     planning_bscan = np.ascontiguousarray(planning.volume[:, :, planning.volume.shape[2] // 2].T)
     del planning
     passes = {}
-    for label, source, on in _passes(scn, targets):
-        goals = goals_oct(targets, surface, rig, on)
-        world = _to_world(rig, maps[source].apply(goals))
-        passes[label] = []
-        for k, g in enumerate(world):
-            progress(f"{label}: target {k + 1}/{len(world)}")
-            rig.retract()
-            passes[label].append(rig.shoot(g, (source,)))
+    for p in plan:
+        # robot base -> world: the controller's own frame change (encoders are in base)
+        world = _apply(rig.scene.T_world_base, maps[p.source].apply(goals[p.dewarp]))
+        passes[p.label] = _reach(rig, p, world, progress)
     timings = {"calibration": t_cal - t0, "targeting": time.perf_counter() - t_cal}
     figures = _figures(scn, rig, shots, maps, targets, passes, timings)
     out = CalibOutput(figures, shots, passes, targets, planning_bscan, maps)
@@ -91,9 +102,10 @@ def fit_map(shots: list[Shot], source: str, model: str) -> AffineMap:
     oct_pts = np.array([s.tips[source] for s in shots])
     robot = np.array([s.encoder for s in shots])
     ok = np.isfinite(oct_pts).all(axis=1)
-    if ok.sum() < 4:
+    need = MODELS[model]
+    if ok.sum() < need:
         raise TooFewPointsError(
-            f"calibration ({source} tips): expected >= 4 volumes with a tip found, got "
+            f"calibration ({source} tips): expected >= {need} volumes with a tip found, got "
             f"{int(ok.sum())} of {len(shots)}")
     return fit_affine_lm(oct_pts[ok], robot[ok], model=model)
 
@@ -112,6 +124,29 @@ def goals_oct(targets: Targets, surface: np.ndarray | None, rig: CalibRig,
     return goals
 
 
+def _pass_goals(plan: list[Pass], targets: Targets, volume: np.ndarray,
+                rig: CalibRig) -> dict[bool, np.ndarray]:
+    """dewarp -> (K, 3) oct-frame goals [m] (``goals_oct``) for each dewarp setting in
+    ``plan``; the surface is segmented in the planning ``volume`` (U, V, W) only when a pass
+    dewarps targets below it."""
+    settings = {p.dewarp for p in plan}
+    used = True in settings and targets.below_surface.any()
+    surface = _surface(volume, rig.voxel, rig.scn) if used else None
+    return {on: goals_oct(targets, surface, rig, on) for on in settings}
+
+
+def _reach(rig: CalibRig, p: Pass, world: np.ndarray,
+           progress: Callable[[str], None]) -> Pass:
+    """``p`` with its shots: each of the (K, 3) world goals [m] reached from the base position
+    and imaged, the tip found by ``p.source``."""
+    shots = []
+    for k, g in enumerate(world):
+        progress(f"{p.label}: target {k + 1}/{len(world)}")
+        rig.retract()
+        shots.append(rig.shoot(g, (p.source,)))
+    return replace(p, shots=tuple(shots))
+
+
 def _surface(volume: np.ndarray, voxel: np.ndarray, scn: CalibrationScenario) -> np.ndarray:
     """Segmented retina surface (K, 3) [m] of the planning volume: the first bright voxel of
     every A-scan, less those more than 5 voxels off the median depth (speckle in the air)."""
@@ -125,20 +160,15 @@ def _spread(depth: np.ndarray) -> float:
     return 3.0 * 1.4826 * float(np.median(np.abs(depth - np.median(depth))))
 
 
-def _passes(scn: CalibrationScenario, targets: Targets) -> list[tuple[str, str, bool]]:
-    """(label, tip source, dewarp) of every targeting pass."""
+def _passes(scn: CalibrationScenario, targets: Targets) -> list[Pass]:
+    """Every targeting pass, shots not yet taken: one per tip source, and with dewarping on
+    and targets below the surface, the first source's without it."""
     dewarp_on = scn.refraction.dewarp
-    out = [(s, s, dewarp_on) for s in scn.tips.sources]
+    out = [Pass(s, s, dewarp_on) for s in scn.tips.sources]
     if dewarp_on and targets.below_surface.any():
         source = scn.tips.sources[0]
-        out.append((f"{source}_no_dewarp", source, False))
+        out.append(Pass(f"{source}_no_dewarp", source, False))
     return out
-
-
-def _to_world(rig: CalibRig, base: np.ndarray) -> np.ndarray:
-    """Robot base frame -> world: the controller's own frame change (encoders are in base)."""
-    T = rig.scene.T_world_base
-    return base @ T[:3, :3].T + T[:3, 3]
 
 
 def _errors(shots: list[Shot], source: str, targets: Targets,
@@ -156,9 +186,8 @@ def _errors(shots: list[Shot], source: str, targets: Targets,
 def _figures(scn, rig, shots, maps, targets, passes, timings) -> dict:
     voxel = rig.voxel
     tables, true = {}, {}
-    for label, pass_shots in passes.items():
-        source = label.split("_")[0]
-        err = _errors(pass_shots, source, targets, rig.scene.T_world_oct)
+    for label, p in passes.items():
+        err = _errors(p.shots, p.source, targets, rig.scene.T_world_oct)
         tables[label] = error_table(err["found"], voxel)
         tables[f"{label}_exact_tip"] = error_table(err["exact_tip"], voxel)
         true[label] = error_table(err["true"], voxel)
@@ -166,10 +195,10 @@ def _figures(scn, rig, shots, maps, targets, passes, timings) -> dict:
          "n_calibration_points": len(shots), "voxel_um": (voxel * 1e6).tolist(),
          "calibration": {s: _map_figures(m) for s, m in maps.items()},
          "tables": tables, "true": true, "n_volumes": rig.volumes,
-         "servo_error_um_max": 1e6 * max(s.servo_error for s in shots + sum(passes.values(), [])),
+         "servo_error_um_max": 1e6 * max(s.servo_error for s in shots + _pass_shots(passes)),
          "timings_s": timings, "versions": versions()}
     if "automatic" in scn.tips.sources:
-        all_shots = shots + passes.get("automatic", [])
+        all_shots = shots + list(passes["automatic"].shots)
         f["detection"] = detection_errors(np.array([s.tips["automatic"] for s in all_shots]),
                                           np.array([s.truth.top_displayed for s in all_shots]))
     for s in scn.tips.sources:
@@ -177,14 +206,19 @@ def _figures(scn, rig, shots, maps, targets, passes, timings) -> dict:
         f[f"rmse_um_{s}"] = tables[s]["rmse_um"][3]
         f[f"mean_l2_um_true_{s}"] = true[s]["mean_um"][3]
     f["mean_l2_um_true"] = true[scn.tips.sources[0]]["mean_um"][3]
-    no_dewarp = [k for k in passes if k.endswith("_no_dewarp")]
+    no_dewarp = [p for p in passes.values() if not p.dewarp and passes[p.source].dewarp]
     if no_dewarp:
-        src = no_dewarp[0].split("_")[0]
-        off, on = tables[no_dewarp[0]]["mean_um"][3], tables[src]["mean_um"][3]
+        label_off, label_on = no_dewarp[0].label, no_dewarp[0].source
+        off, on = tables[label_off]["mean_um"][3], tables[label_on]["mean_um"][3]
         f["dewarping"] = {"mean_l2_um_off": off, "mean_l2_um_on": on, "removed_um": off - on,
-                          "true_mean_l2_um_off": true[no_dewarp[0]]["mean_um"][3],
-                          "true_mean_l2_um_on": true[src]["mean_um"][3]}
+                          "true_mean_l2_um_off": true[label_off]["mean_um"][3],
+                          "true_mean_l2_um_on": true[label_on]["mean_um"][3]}
     return f
+
+
+def _pass_shots(passes: dict[str, Pass]) -> list[Shot]:
+    """The target Shots of every pass, in pass order."""
+    return [s for p in passes.values() for s in p.shots]
 
 
 def _map_figures(m: AffineMap) -> dict:
@@ -211,10 +245,10 @@ def _record(rec, rig: CalibRig, out: CalibOutput) -> None:
                                                   out.calibration]), color=(60, 255, 120),
                radius=8e-6)
     rec.points("/oct/targets", out.targets.image, color=(255, 60, 200), radius=10e-6)
-    for label, shots in out.passes.items():
-        rec.points(f"/oct/reached/{label}", np.array([s.truth.top_displayed for s in shots]),
-                   color=_COLOURS[label.split("_")[0]], radius=10e-6)
-        for k, (s, l2) in enumerate(zip(shots, out.figures["tables"][label]["l2_um"])):
+    for label, p in out.passes.items():
+        rec.points(f"/oct/reached/{label}", np.array([s.truth.top_displayed for s in p.shots]),
+                   color=_COLOURS[p.source], radius=10e-6)
+        for k, (s, l2) in enumerate(zip(p.shots, out.figures["tables"][label]["l2_um"])):
             rec.image(f"/oct/bscan/{label}_{k:02d}", s.bscan)
             rec.scalar(f"/metrics/{label}/l2_um", l2, k)
     rec.text("/summary", summary_markdown(out.figures))

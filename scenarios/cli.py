@@ -210,21 +210,15 @@ def _summary(rows: list[dict], report: Path) -> None:
 
 def _fig8(alpha: str, flt, seed: int | None, out: Path, fixed: list[str]) -> None:
     from .alpha_sweep import plan_alpha, run_alpha, write_alpha_report
-    from .study import parse_assignment, with_value
-    from .sweep import SweepFilter, plan_runs
+    from .study import apply_sets, parse_assignment
+    from .sweep import shipped
 
     _, alphas = parse_assignment(f"alpha={alpha}", many=True)
-    assignments = [parse_assignment(text, many=False) for text in fixed]
     if len(flt.cc) != 1:
         raise typer.BadParameter("with --alpha, expected --cc off or --cc on (one value)",
                                  param_hint="--cc")
-    scenarios = {}
-    for name, scn in plan_runs(SweepFilter(flt.trajectories, flt.spacings, flt.eyes, (True,)),
-                               seed):
-        for key, (value,) in assignments:
-            scn = with_value(scn, key, value)
-        scenarios.setdefault(name.rsplit("_", 1)[0], scn)
-    runs = plan_alpha(list(scenarios.items()), alphas, flt.cc[0])   # every value checked
+    scenarios = [(stem, apply_sets(scn, fixed)) for stem, scn in shipped(flt, seed)]
+    runs = plan_alpha(scenarios, alphas, flt.cc[0])                 # every value checked
     rows = _with_progress("alpha", len(runs),
                           lambda progress: run_alpha(runs, out, progress=progress))
     _summary(rows, write_alpha_report(out, rows))
@@ -233,7 +227,7 @@ def _fig8(alpha: str, flt, seed: int | None, out: Path, fixed: list[str]) -> Non
 def _study(scenario: Path | None, vary: list[str], fixed: list[str], repeats: int,
            seed: int | None, out: Path) -> None:
     from .schema import load
-    from .study import parse_assignment, plan_study, run_study, with_value, write_study_report
+    from .study import apply_sets, parse_assignment, plan_study, run_study, write_study_report
 
     if scenario is None or not vary:
         raise typer.BadParameter("a study needs both --scenario FILE and --vary KEY=V1,V2,...",
@@ -246,9 +240,7 @@ def _study(scenario: Path | None, vary: list[str], fixed: list[str], repeats: in
     scn = load(scenario)
     if seed is not None:
         scn = scn.model_copy(update={"seed": seed})
-    for text in fixed:
-        key, (value,) = parse_assignment(text, many=False)
-        scn = with_value(scn, key, value)
+    scn = apply_sets(scn, fixed)
     key, values = parse_assignment(vary, many=True)
     runs = plan_study(scn, key, values, repeats)              # every scenario checked first
     rows = _with_progress("study", len(runs),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import io
 import json
 import os
@@ -39,6 +40,17 @@ def write_failure(folder: Path, scn, exc: Exception) -> dict:
     write_json(Path(folder) / "result.json", {"scenario": scn.model_dump(mode="json"),
                                               "status": "failed", "error": str(exc)})
     return {"status": f"failed: {exc}"}
+
+
+def write_csv(path: Path, rows: list[dict], columns=None) -> Path:
+    """A CSV table of ``rows``, written atomically; ``columns`` default: the union of the rows'
+    keys in first-seen order (keys outside ``columns`` are left out)."""
+    columns = list(dict.fromkeys(k for r in rows for k in r)) if columns is None else columns
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=columns, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    return atomic_write(path, buf.getvalue().encode())
 
 
 def atomic_write(path: Path, data: bytes) -> Path:

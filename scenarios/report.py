@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .io import write_csv
+
 TABLE1_KEYS = ("mfme_um_without_cc", "cd_um_without_cc", "mfme_um_with_cc", "cd_um_with_cc")
 TABLE1_HEAD = ("MFME w/o CC", "CD w/o CC", "MFME CC", "CD CC")
 
@@ -148,10 +150,7 @@ def write_report(folder: Path) -> Path:
 def _write_table1_csv(path: Path, rows: list[dict]) -> None:
     keys = ("eye", "trajectory", "spacing") + TABLE1_KEYS + (
         "cd_reduction_pct", "tre_um_without_cc", "tre_um_with_cc")
-    with open(path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
-        w.writeheader()
-        w.writerows([r | {"cd_reduction_pct": cd_reduction(r)} for r in rows])
+    write_csv(path, [r | {"cd_reduction_pct": cd_reduction(r)} for r in rows], keys)
 
 
 def radii_markdown(rows: list[dict]) -> str:

@@ -30,6 +30,15 @@ def fovea_slice(registered: np.ndarray, iioct: np.ndarray, fovea: np.ndarray) ->
     return {"registered": cut(registered), "iioct": cut(iioct)}
 
 
+def plot_slice(ax, s, x0: float = 0.0, iioct_label: str = "iiOCT", ms: float = 1.0) -> None:
+    """A ``fovea_slice`` (or its saved .npz) on ``ax``: z against x - x0 [mm], the iiOCT
+    points blue, the registered OCT orange."""
+    ax.plot((s["iioct"][:, 0] - x0) * 1e3, s["iioct"][:, 1] * 1e3, ".", ms=ms,
+            color="tab:blue", label=iioct_label)
+    ax.plot((s["registered"][:, 0] - x0) * 1e3, s["registered"][:, 1] * 1e3, ".", ms=ms,
+            color="tab:orange", label="OCT registered")
+
+
 def registration_png(output, out: Path) -> Path:
     """Write the run's picture (PNG) atomically to ``out``; ``output``: a runner.RunOutput."""
     import matplotlib
@@ -82,11 +91,7 @@ def _side_view(ax, output) -> None:
     """Fig. 5c: both clouds in a slice through the registered fovea, z against x [mm]."""
     fovea = output.result.landmarks_registered.fovea
     s = fovea_slice(output.result.registered, output.reference_points, fovea)
-    x0 = output.crop_axis[0]
-    ax.plot((s["iioct"][:, 0] - x0) * 1e3, s["iioct"][:, 1] * 1e3, ".", ms=1.2,
-            color="tab:blue", label="iiOCT reference")
-    ax.plot((s["registered"][:, 0] - x0) * 1e3, s["registered"][:, 1] * 1e3, ".", ms=1.2,
-            color="tab:orange", label="OCT registered")
+    plot_slice(ax, s, x0=output.crop_axis[0], iioct_label="iiOCT reference", ms=1.2)
     r = output.figures["crop_radius_mm"]
     for x in (-r, r):
         ax.axvline(x, ls="--", lw=0.8, color="grey")

@@ -14,8 +14,6 @@ The table is rewritten atomically after every run (an interrupted study keeps wh
 
 from __future__ import annotations
 
-import csv
-import io
 import tomllib
 from collections.abc import Callable
 from pathlib import Path
@@ -24,7 +22,8 @@ import numpy as np
 
 from octreg import OctregError
 
-from .io import atomic_write, write_failure, write_json
+from .acquire import Acquirer
+from .io import write_csv, write_failure, write_json
 from .schema import ScenarioError, parse
 
 CALIBRATION_FIGURES = ("mean_l2_um_manual", "mean_l2_um_automatic", "mean_l2_um_true",
@@ -65,16 +64,29 @@ def _value(text: str):
 
 def with_value(scn, key: str, value):
     """The scenario with ``key`` (dotted) set to ``value``, validated again."""
+    return with_values(scn, {key: value})
+
+
+def with_values(scn, assignments: dict):
+    """The scenario with every dotted key of ``assignments`` set, validated once."""
     data = scn.model_dump(mode="json")
-    node, parts = data, key.split(".")
-    for p in parts[:-1]:
-        if not isinstance(node.get(p), dict):
-            sections = sorted(k for k, v in node.items() if isinstance(v, dict))
-            raise ScenarioError(f"--vary/--set: expected a section {p!r} in {key!r}; "
-                                f"sections: {sections}")
-        node = node[p]
-    node[parts[-1]] = value
-    return parse(data, source=f"{scn.name} with {key} = {value!r}")
+    for key, value in assignments.items():
+        node, parts = data, key.split(".")
+        for p in parts[:-1]:
+            if not isinstance(node.get(p), dict):
+                sections = sorted(k for k, v in node.items() if isinstance(v, dict))
+                raise ScenarioError(f"--vary/--set: expected a section {p!r} in {key!r}; "
+                                    f"sections: {sections}")
+            node = node[p]
+        node[parts[-1]] = value
+    changes = ", ".join(f"{k} = {v!r}" for k, v in assignments.items())
+    return parse(data, source=f"{scn.name} with {changes}")
+
+
+def apply_sets(scn, texts: list[str]):
+    """The scenario with every --set KEY=VALUE of ``texts`` applied, validated once."""
+    pairs = [parse_assignment(text, many=False) for text in texts]
+    return with_values(scn, {key: value for key, (value,) in pairs}) if pairs else scn
 
 
 def plan_study(scn, key: str, values: list, repeats: int) -> list[tuple[str, object, int, object]]:
@@ -83,9 +95,10 @@ def plan_study(scn, key: str, values: list, repeats: int) -> list[tuple[str, obj
         raise ScenarioError(f"--repeats: expected an integer >= 1, got {repeats}")
     runs = []
     for value in values:
-        for r in range(repeats):
-            s = with_value(scn, key, value).model_copy(update={"seed": scn.seed + r})
-            runs.append((f"{key}={_tag(value)}_seed{scn.seed + r}", value, scn.seed + r, s))
+        changed = with_value(scn, key, value)
+        for seed in range(scn.seed, scn.seed + repeats):
+            runs.append((f"{key}={_tag(value)}_seed{seed}", value, seed,
+                         changed.model_copy(update={"seed": seed})))
     return runs
 
 
@@ -95,20 +108,22 @@ def _tag(value) -> str:
 
 def run_study(runs, key: str, out: Path, progress: Callable[[int, str], None] = lambda i, n: None
               ) -> list[dict]:
-    """Run every planned run; write out/<run>/result.json and out/study.csv; return rows."""
+    """Run every planned run; write out/<run>/result.json and out/study.csv; return rows.
+    Registration runs share one Acquirer: a value that leaves the acquisition alone (an ICP
+    or CPD setting) reuses the scene, the OCT volume and the iiOCT scans."""
     out = Path(out)
-    rows = []
+    acquirer, rows = Acquirer(), []
     for i, (name, value, seed, scn) in enumerate(runs):
         progress(i, name)
         rows.append({"run": name, "key": key, "value": value, "seed": seed}
-                    | _one(scn, out / name))
-        write_rows(out / "study.csv", rows)
+                    | _one(scn, out / name, acquirer))
+        write_csv(out / "study.csv", rows)
     return rows
 
 
-def _one(scn, folder: Path) -> dict:
+def _one(scn, folder: Path, acquirer: Acquirer) -> dict:
     try:
-        figures = _figures(scn, folder)
+        figures = _figures(scn, folder, acquirer)
     except OctregError as exc:
         return write_failure(folder, scn, exc)
     write_json(folder / "result.json", figures | {"status": "ok"})
@@ -116,7 +131,7 @@ def _one(scn, folder: Path) -> dict:
     return {"status": "ok"} | {k: figures.get(k, float("nan")) for k in keys}
 
 
-def _figures(scn, folder: Path) -> dict:
+def _figures(scn, folder: Path, acquirer: Acquirer) -> dict:
     if scn.kind == "calibration":
         from .calib_report import save_run
         from .calib_runner import run_calibration
@@ -126,17 +141,7 @@ def _figures(scn, folder: Path) -> dict:
         return output.figures
     from .runner import run
 
-    return run(scn).figures
-
-
-def write_rows(path: Path, rows: list[dict]) -> None:
-    """study.csv, atomically; columns: the union of the rows' keys in first-seen order."""
-    columns = list(dict.fromkeys(k for r in rows for k in r))
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=columns)
-    w.writeheader()
-    w.writerows(rows)
-    atomic_write(path, buf.getvalue().encode())
+    return run(scn, acquirer).figures
 
 
 def summarise(rows: list[dict]) -> list[dict]:

@@ -3,24 +3,21 @@ folder. The default is seed 000's Table 1: T1/T2 x S1–S3 x CC off/on x both ey
 
 With Rerun on, every run writes its own ``recording.rrd`` and ``sweep.rrd`` holds the metrics
 as scalars over the runs. Runs share one ``Acquirer``, so each scene, OCT volume and dense
-iiOCT scan is made once. A run
-whose registration fails is a row with its error, not the end of the sweep. The table is
-rewritten (atomically) after every run, so an interrupted sweep keeps what it finished.
+iiOCT scan is made once. A run whose registration fails is a row with its error, not the end
+of the sweep. The table is rewritten (atomically) after every run, so an interrupted sweep
+keeps what it finished.
 """
 
 from __future__ import annotations
 
-import csv
-import io
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-
 from octreg import OctregError
 
 from .acquire import Acquirer
-from .io import atomic_write, write_failure, write_json, write_npz
+from .io import write_csv, write_failure, write_json, write_npz
 from .record import make_recorder
 from .runner import run
 from .schema import Scenario, load
@@ -43,21 +40,29 @@ class SweepFilter:
     cc: tuple[bool, ...] = (False, True)
 
 
+def shipped(flt: SweepFilter, seed: int | None = None,
+            directory: Path = SCENARIO_DIR) -> list[tuple[str, Scenario]]:
+    """(file stem, scenario) for every shipped scenario file whose eye, trajectory and spacing
+    the filter admits; ``seed`` overrides the files' seeds."""
+    out = []
+    for path in sorted(Path(directory).glob("*.toml")):
+        scn = load(path)
+        t = scn.trajectory
+        if scn.eye.preset in flt.eyes and t.name in flt.trajectories \
+                and t.spacing in flt.spacings:
+            out.append((path.stem, scn if seed is None else
+                        scn.model_copy(update={"seed": seed})))
+    return out
+
+
 def plan_runs(flt: SweepFilter, seed: int | None = None,
               directory: Path = SCENARIO_DIR) -> list[tuple[str, Scenario]]:
     """(run name, scenario) for every shipped scenario file and CC value the filter admits."""
     runs = []
-    for path in sorted(Path(directory).glob("*.toml")):
-        scn = load(path)
-        t = scn.trajectory
-        if scn.eye.preset not in flt.eyes or t.name not in flt.trajectories \
-                or t.spacing not in flt.spacings:
-            continue
-        if seed is not None:
-            scn = scn.model_copy(update={"seed": seed})
+    for stem, scn in shipped(flt, seed, directory):
         for cc in flt.cc:
             pipe = scn.pipeline.model_copy(update={"curvature_correction": cc})
-            runs.append((f"{path.stem}_{'cc' if cc else 'nocc'}",
+            runs.append((f"{stem}_{'cc' if cc else 'nocc'}",
                          scn.model_copy(update={"pipeline": pipe})))
     return runs
 
@@ -114,8 +119,4 @@ def _row_figures(f: dict) -> dict:
 
 def write_table(path: Path, rows: list[dict]) -> None:
     """sweep.csv, written atomically."""
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=COLUMNS, extrasaction="ignore")
-    writer.writeheader()
-    writer.writerows(rows)
-    atomic_write(path, buf.getvalue().encode())
+    write_csv(path, rows, COLUMNS)

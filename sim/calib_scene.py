@@ -58,6 +58,8 @@ TARGET_DEPTH = 2.4e-3            # [m] displayed depth of the target surface bel
 TOOL_ROLL, TOOL_TILT = 0.5 * np.pi, -0.5      # [rad] SHER's rotary joints, held still
 NEEDLE_ELEVATION = np.deg2rad(45.0)           # [rad] needle axis above the target plane
 _PREFIX = "sher/"
+# ScannerSpec fields derived from the CalibSceneSpec (they place the scanner over the target)
+PLACED = ("scan_law", "scan_length", "zero_delay", "surface_depth", "T_world_scanner")
 
 
 @dataclass(frozen=True)
@@ -154,17 +156,12 @@ class CalibScene:
 def build_calibration_scene(target: str = "board", spec: CalibSceneSpec | None = None,
                             **scanner_overrides) -> CalibScene:
     """Compose and compile SHER + needle, the OCT and ``target`` ("board" | "retina");
-    ``scanner_overrides`` replace ScannerSpec fields (e.g. snr_db)."""
+    ``scanner_overrides`` replace ScannerSpec fields (e.g. snr_db; not the ``PLACED`` ones,
+    see ``calibration_scanner``)."""
     if target not in TARGETS:
         raise UnknownNameError(f"unknown calibration target {target!r}; expected one of "
                                f"{list(TARGETS)}")
     spec = CalibSceneSpec() if spec is None else spec
-    placed = sorted({"scan_law", "scan_length", "zero_delay", "surface_depth",
-                     "T_world_scanner"} & set(scanner_overrides))
-    if placed:
-        raise OctError(f"build_calibration_scene: expected {placed} in the CalibSceneSpec "
-                       f"(they place the scanner over the target), got them as scanner "
-                       f"overrides")
     T_world_target = _target_pose(spec)
     scanner = calibration_scanner(spec, **scanner_overrides)
     q_home = np.array([0.0, 0.0, 0.0, TOOL_ROLL, spec.tool_tilt])
@@ -187,7 +184,14 @@ def build_calibration_scene(target: str = "board", spec: CalibSceneSpec | None =
 
 def calibration_scanner(spec: CalibSceneSpec, **overrides) -> ScannerSpec:
     """Seed 001's OCT over the target of ``spec``: 512 x 1024 x 512 over 3 x 3.69 x 3 mm (in
-    air, n_display = 1), window top fixed (zero_delay) so every volume shares one oct frame."""
+    air, n_display = 1), window top fixed (zero_delay) so every volume shares one oct frame.
+    ``overrides`` replace ScannerSpec fields; the ``PLACED`` ones come from ``spec`` only
+    (OctError)."""
+    placed = sorted(set(PLACED) & set(overrides))
+    if placed:
+        raise OctError(f"calibration_scanner: expected {placed} in the CalibSceneSpec "
+                       f"(they place the scanner over the target), got them as scanner "
+                       f"overrides")
     T = np.eye(4)
     T[:3, 3] = TARGET_CENTER + [0.0, 0.0, spec.scan_length]
     settings = dict(n_fast=N_ASCANS, n_slow=N_ASCANS, n_depth=N_DEPTH,
@@ -202,13 +206,22 @@ def calibration_scanner(spec: CalibSceneSpec, **overrides) -> ScannerSpec:
 def image_at(scene: CalibScene, tip_world, rng: np.random.Generator,
              **servo_options) -> tuple[CalibCScan, ServoResult]:
     """Move the needle tip to ``tip_world`` (3,) [m] with seed 001's controller
-    (``sim.motion.servo_to``: stages only, from the current state), then image the scene.
+    (``move_to``: stages only, from the current state), then image the scene.
 
     Returns (CalibCScan, ServoResult); the scene is left in the settled state."""
     from .calib_render import render_calibration          # render imports nothing from here
+    result = move_to(scene, tip_world, rng, **servo_options)
+    return render_calibration(scene, rng), result
+
+
+def move_to(scene: CalibScene, tip_world, rng: np.random.Generator,
+            **servo_options) -> ServoResult:
+    """Servo the needle tip to ``tip_world`` (3,) [m] with seed 001's controller
+    (``sim.motion.servo_to``: stages only, from the current state) and leave the scene in the
+    settled state (``set_q``). ``servo_options``: ``servo_to``'s gain, tolerance, ..."""
     result = servo_to(scene.rig, tip_world, rng, q0=scene.q, **servo_options)
     scene.set_q(result.q)
-    return render_calibration(scene, rng), result
+    return result
 
 
 def encoder_tip(scene: CalibScene, servo: ServoResult) -> np.ndarray:

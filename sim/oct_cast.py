@@ -262,12 +262,12 @@ def _primitive_hit(kind: int, o, d, c, R, size) -> np.ndarray:
     return hit(o, d, c - half, c + half, size[:, 0])
 
 
-def _side_hit(o: np.ndarray, d: np.ndarray, a, b, r):
+def _side_hit(oa: np.ndarray, d: np.ndarray, ba, r):
     """Entry into the side of the infinite cylinder of axis a -> b and radius r, shared by
-    ``ray_cylinder`` and ``ray_capsule``: t (N,) along the ray, y (N,) its axial coordinate
-    times |b - a|, side (N,) bool (entered between a and b), the discriminant h (N,) and
-    |b - a|^2, d . (b - a), (o - a) . (b - a)."""
-    ba, oa = b - a, o - a
+    ``ray_cylinder`` and ``ray_capsule``, from oa = o - a (N, 3) and ba = b - a ((3,) or
+    (N, 3)) [m]: t (N,) along the ray, y (N,) its axial coordinate times |b - a|, side (N,)
+    bool (entered between a and b), the discriminant h (N,) and |b - a|^2, d . (b - a),
+    (o - a) . (b - a)."""
     baba, bard, baoa = _dot(ba, ba), _dot(d, ba), _dot(oa, ba)
     A = baba - bard ** 2
     B = baba * _dot(d, oa) - baoa * bard
@@ -286,7 +286,7 @@ def ray_cylinder(o: np.ndarray, d: np.ndarray, a, b, r) -> np.ndarray:
     miss. The side of the infinite cylinder if it is entered between the caps, else the cap on
     the near side (the one at a when the ray runs along a -> b) if hit inside its disc."""
     ba, oa = b - a, o - a
-    ts, y, side, h, baba, bard, baoa = _side_hit(o, d, a, b, r)
+    ts, y, side, h, baba, bard, baoa = _side_hit(oa, d, ba, r)
     with np.errstate(divide="ignore", invalid="ignore"):
         cap_b = bard < 0
         tc = (np.where(cap_b, baba, 0.0) - baoa) / bard
@@ -316,7 +316,7 @@ def ray_capsule(o: np.ndarray, d: np.ndarray, a, b, r) -> np.ndarray:
     axis a -> b ((3,) or (N, 3)) and radius r (scalar or (N,)) [m]; NaN for a miss; a == b is
     a sphere. Cylinder, then the cap on the near side (I. Quilez's capsule intersection)."""
     oa, ob = o - a, o - b
-    tc, y, side, _, _, bard, _ = _side_hit(o, d, a, b, r)
+    tc, y, side, _, _, bard, _ = _side_hit(oa, d, b - a, r)
     with np.errstate(divide="ignore", invalid="ignore"):
         near_a = np.where(np.isfinite(y), y <= 0, bard > 0)
         oc = np.where(near_a[:, None], oa, ob)

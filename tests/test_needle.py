@@ -204,8 +204,8 @@ def test_coarse_pass_changes_nothing_but_the_extent(seed):
     full = ThresholdTipDetector(threshold=THRESHOLD, coarse_factor=1)
     assert coarse._region(vol >= THRESHOLD, FINE) is not None       # the coarse pass ran
     a, b = coarse.detect(vol, FINE), full.detect(vol, FINE)
-    np.testing.assert_allclose(a.tip, b.tip, rtol=0, atol=1e-12)     # PCA in shifted
-    np.testing.assert_allclose(a.axis, b.axis, rtol=0, atol=1e-12)   # coordinates: rounding
+    np.testing.assert_allclose(a.tip, b.tip, rtol=0, atol=1e-12)     # same voxels, so
+    np.testing.assert_allclose(a.axis, b.axis, rtol=0, atol=1e-12)   # equal up to rounding
     assert (a.n_voxels, a.bscan_w, a.entry_clearance) == (b.n_voxels, b.bscan_w,
                                                           b.entry_clearance)
 
