@@ -23,9 +23,10 @@ from pathlib import Path
 import sim  # noqa: F401  (headless rendering backend, before dm_control)
 import numpy as np
 
-from sim.calib_render import render_calibration
-from sim.calib_scene import TARGET_CENTER, build_calibration_scene, image_at, move_to
-from sim.calib_truth import tip_truth
+from sim.calibration.render import render_calibration
+from sim.calibration.render import image_at
+from sim.calibration.scene import TARGET_CENTER, build_calibration_scene, move_to
+from sim.calibration.truth import tip_truth
 
 VOLUME_TARGET_S, ACQUISITION_TARGET_S = 3.0, 90.0
 N_CALIBRATION, N_TARGETS = 9, 10
@@ -86,10 +87,11 @@ def time_acquisition() -> None:
 
 
 def time_scenario() -> None:
-    from scenarios.calib_runner import run_calibration
+    from scenarios.calibration.runner import run_calibration
     from scenarios.schema import load
+    from scenarios.shipped import CALIBRATION_FILES
 
-    scn = load(Path(__file__).resolve().parents[1] / "scenarios/calibration/board.toml")
+    scn = load(CALIBRATION_FILES / "board.toml")
     manual = scn.model_copy(update={"tips": scn.tips.model_copy(update={"sources": ("manual",)})})
     for label, s in (("manual tips only", manual), ("as shipped (manual + automatic)", scn)):
         t0 = time.perf_counter()

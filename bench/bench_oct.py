@@ -24,7 +24,7 @@ from sim.eye import model_eye, porcine
 from sim.eye_model import GROUP_RETINA, eye_mjcf
 from sim.oct import (SCANNER_PIVOT_DISTANCE, SURFACE_THRESHOLD, EmbreeCaster, find_geom,
                      paraxial_pivot, render_cscan, scanner_for_eye)
-from sim.oct_cast import group_mask
+from sim.oct.cast import group_mask
 
 TARGET_S = 1.0
 

@@ -12,7 +12,7 @@ from collections import defaultdict
 from pathlib import Path
 
 import sim  # noqa: F401
-from scenarios.sweep import SweepFilter, plan_runs, sweep
+from scenarios.registration.sweep import SweepFilter, plan_runs, sweep
 
 STAGES = ("t_simulation_s", "t_sphere_fit_s", "t_curvature_correction_s",
           "t_initial_alignment_s", "t_icp_s", "t_metrics_s", "t_evaluation_s")

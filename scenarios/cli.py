@@ -13,7 +13,7 @@ from octreg import OctregError
 from sim.errors import SimError
 
 from .io import versions, write_json
-from .schema import ScenarioError
+from .errors import ScenarioError
 
 RERUN_MODES = ("save", "spawn", "off")
 
@@ -111,8 +111,8 @@ def _run_file(file: Path, out: Path | None, seed: int | None, rerun: str,
 
 
 def _registration(scn, out: Path, recorder) -> None:
-    from .run_figure import registration_png
-    from .runner import run
+    from .registration.figure import registration_png
+    from .registration.runner import run
 
     output = run(scn, recorder=recorder)
     write_json(out / "result.json", output.figures | {"status": "ok"})
@@ -121,8 +121,8 @@ def _registration(scn, out: Path, recorder) -> None:
 
 
 def _calibration(scn, out: Path, recorder, status) -> None:
-    from .calib_report import save_run
-    from .calib_runner import run_calibration, summary_markdown
+    from .calibration.report import save_run
+    from .calibration.runner import run_calibration, summary_markdown
 
     output = run_calibration(scn, recorder, progress=lambda msg: status.update(
         f"{scn.name}: {msg}"))
@@ -168,8 +168,8 @@ def sweep(trajectory: str = typer.Option(None, help="Trajectories [default: T1,T
     """Seed 000's Table 1 by default: T1/T2 x S1-S3 x CC off/on x both eyes; then the report.
     With --scenario and --vary: a study of one scenario (e.g. seed 001's error against the
     number of calibration points), one run per value and seed, then study.md/png."""
-    from .report import write_report
-    from .sweep import SweepFilter, plan_runs, sweep as run_sweep
+    from .registration.report import write_report
+    from .registration.sweep import SweepFilter, plan_runs, sweep as run_sweep
 
     if scenario is not None or vary:
         _study(scenario, vary, set_, repeats, seed, out)
@@ -209,9 +209,9 @@ def _summary(rows: list[dict], report: Path) -> None:
 
 
 def _fig8(alpha: str, flt, seed: int | None, out: Path, fixed: list[str]) -> None:
-    from .alpha_sweep import plan_alpha, run_alpha, write_alpha_report
+    from .registration.fig8 import plan_alpha, run_alpha, write_alpha_report
     from .study import apply_sets, parse_assignment
-    from .sweep import shipped
+    from .registration.sweep import shipped
 
     _, alphas = parse_assignment(f"alpha={alpha}", many=True)
     if len(flt.cc) != 1:
@@ -251,7 +251,7 @@ def _study(scenario: Path | None, vary: list[str], fixed: list[str], repeats: in
 @app.command()
 def report(folder: Path = typer.Argument(..., help="A sweep output folder.")):
     """Re-render report.md, table1.csv and the figures of a sweep folder."""
-    from .report import write_report
+    from .registration.report import write_report
 
     try:
         console.print(f"wrote {write_report(folder)}")
@@ -264,7 +264,7 @@ def demo(out: Path = typer.Option(Path("runs/demo"), help="Output folder for res
          seed: int = typer.Option(0, help="Seed of the one random generator."),
          eye: str = typer.Option(",".join(EYES), help="Eyes to run, comma-separated.")):
     """Seed-000 registration on analytic clouds: radii before/after CC, MFME, Chamfer, true TRE."""
-    from .demo import run_demo
+    from .registration.demo import run_demo
 
     eyes = list(_choices(eye, EYES, "--eye"))
     with console.status("registering") as status:

@@ -2,7 +2,7 @@
 in its own folder, one row per run in ``study.csv``, the figures against the value in
 ``study.md`` and ``study.png``. Seed 001's calibration studies are the examples:
 
-    eyesim sweep --scenario scenarios/calibration/board.toml \\
+    eyesim sweep --scenario scenarios/files/calibration/board.toml \\
         --vary calibration.n_points=4,6,9,12,16,20 --repeats 3
     ... --vary tips.manual_noise_um=0,4,8,16,32
     ... --vary scanner.scan_length_mm=150,50,20,10     (fan distortion: sag X^2 / 2L)
@@ -22,9 +22,10 @@ import numpy as np
 
 from octreg import OctregError
 
-from .acquire import Acquirer
+from .registration.acquire import Acquirer
 from .io import write_csv, write_failure, write_json
-from .schema import ScenarioError, parse
+from .errors import ScenarioError
+from .schema import parse
 
 CALIBRATION_FIGURES = ("mean_l2_um_manual", "mean_l2_um_automatic", "mean_l2_um_true",
                        "rmse_um_manual", "rmse_um_automatic")
@@ -133,13 +134,13 @@ def _one(scn, folder: Path, acquirer: Acquirer) -> dict:
 
 def _figures(scn, folder: Path, acquirer: Acquirer) -> dict:
     if scn.kind == "calibration":
-        from .calib_report import save_run
-        from .calib_runner import run_calibration
+        from .calibration.report import save_run
+        from .calibration.runner import run_calibration
 
         output = run_calibration(scn)
         save_run(folder, output)
         return output.figures
-    from .runner import run
+    from .registration.runner import run
 
     return run(scn, acquirer).figures
 

@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 
 from .frames import apply as _apply
 from .eye import EyeSpec
-from .fanscan import PIVOT_DISTANCE, display_from_eye, eye_from_display_grid
+from .oct.fan import PIVOT_DISTANCE, display_from_eye, eye_from_display_grid
 
 
 @dataclass(frozen=True)

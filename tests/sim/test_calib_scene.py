@@ -7,15 +7,15 @@ import pytest
 from scipy.optimize import brentq
 
 import sim  # noqa: F401  (headless rendering backend, before dm_control is used)
-from sim.calib_board import TargetBoardSpec, board_mesh, hole_centres
-from sim.calib_render import render_calibration
-from sim.calib_scene import (TARGET_CENTER, VISIBLE_GROUPS, CalibSceneSpec,
-                             build_calibration_scene, encoder_tip, image_at)
-from sim.calib_truth import board_truth, tip_truth
+from sim.calibration.board import TargetBoardSpec, board_mesh, hole_centres
+from sim.calibration.render import image_at, render_calibration
+from sim.calibration.scene import (TARGET_CENTER, VISIBLE_GROUPS, CalibSceneSpec,
+                                   build_calibration_scene, encoder_tip)
+from sim.calibration.truth import board_truth, tip_truth
 from sim.errors import UnknownNameError
 from sim.oct import SURFACE_THRESHOLD, MujocoCaster, replace
-from sim.oct_cast import EmbreeCaster, _primitive_hit
-from sim.oct_volume import METAL_BAND
+from sim.oct.cast import EmbreeCaster, _primitive_hit
+from sim.oct.volume import METAL_BAND
 
 SMALL = dict(n_fast=64, n_slow=64)
 RETINA_DEPTH = 150e-6                     # [m] tip site under the ILM in the retina shot
@@ -267,7 +267,7 @@ def test_the_needle_reaches_every_corner_of_the_volume(board):
 
 @pytest.mark.parametrize("radius", [np.inf, 12e-3])                      # flat, eye cup
 def test_beams_bend_by_snell_at_the_ilm(radius):
-    from sim.calib_retina import RetinaPatchSpec
+    from sim.calibration.retina import RetinaPatchSpec
     spec = CalibSceneSpec(retina=RetinaPatchSpec(radius=radius))
     scene = build_calibration_scene("retina", spec)
     cscan = render_calibration(scene, np.random.default_rng(0), replace(scene.scanner, **SMALL))
@@ -291,8 +291,8 @@ def test_beams_bend_by_snell_at_the_ilm(radius):
 
 def test_scanner_placement_goes_through_the_scene_spec():
     """A fan length passed as a scanner override would leave the pivot where it was."""
-    from sim.calib_scene import CalibSceneSpec, build_calibration_scene
-    from sim.oct_spec import OctError
+    from sim.calibration.scene import CalibSceneSpec, build_calibration_scene
+    from sim.oct.spec import OctError
 
     with pytest.raises(OctError, match="CalibSceneSpec"):
         build_calibration_scene("board", scan_length=10e-3)

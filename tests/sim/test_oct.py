@@ -12,11 +12,11 @@ from analytic import rigid
 from octreg import cscan_surface, fit_sphere, to_zup
 from sim.eye import EyeSpec, model_eye, porcine
 from sim.eye_model import eye_mjcf
-from sim.fanscan import eye_from_display_grid
+from sim.oct.fan import eye_from_display_grid
 from sim.oct import (SCANNER_PIVOT_DISTANCE, SURFACE_THRESHOLD, OctError, ScannerSpec,
                      cast_beams, paraxial_pivot, ray_capsule, refract, render_cscan, replace,
                      scanner_for_eye, threshold_margins)
-from sim.oct_trace import BACKOFF
+from sim.oct.trace import BACKOFF
 
 BARE = dict(pit_depth=0.0, cup_depth=0.0, rim_height=0.0, vessel_height=0.0)
 SPHERE = EyeSpec(name="sphere", radius=9.356e-3, **BARE)

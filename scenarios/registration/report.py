@@ -1,0 +1,214 @@
+"""Sweep reports: Table 1 of seed 000 (ours beside the paper's), the per-point distance
+histograms with and without CC (Fig. 7) and the paired t-test of those distances.
+
+Input is a sweep folder: ``sweep.csv`` (one row per run, see ``scenarios.sweep``) and, per run,
+``<run>/distances.npz``: ``distances``, the distance of every registered OCT point to the
+nearest point of the evaluation reference (the dense iiOCT grid by default), in the source's
+order so that CC off and on pair point by point, and ``in_crop``.
+"""
+
+from __future__ import annotations
+
+import csv
+from importlib.resources import files
+from pathlib import Path
+
+import numpy as np
+
+from ..io import write_csv
+
+TABLE1_KEYS = ("mfme_um_without_cc", "cd_um_without_cc", "mfme_um_with_cc", "cd_um_with_cc")
+TABLE1_HEAD = ("MFME w/o CC", "CD w/o CC", "MFME CC", "CD CC")
+
+
+def reference_table1() -> dict[tuple[str, str, str], dict[str, float]]:
+    """Seed 000's Table 1 keyed by (eye, trajectory, spacing), values in µm."""
+    text = files("scenarios").joinpath("reference/seed000_table1.csv").read_text()
+    rows = csv.DictReader(text.splitlines())
+    return {(r["eye"], r["trajectory"], r["spacing"]): {k: float(r[k]) for k in TABLE1_KEYS}
+            for r in rows}
+
+
+def read_rows(path: Path) -> list[dict]:
+    """Rows of a sweep table; numeric cells as float, empty cells as NaN."""
+    with open(path, newline="") as fh:
+        return [{k: _cell(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+
+
+def _cell(v: str):
+    try:
+        return float(v) if v != "" else float("nan")
+    except ValueError:
+        return v
+
+
+def table1_rows(rows: list[dict]) -> list[dict]:
+    """Merge CC-off and CC-on runs of each (eye, trajectory, spacing) into one Table 1 row."""
+    merged: dict[tuple, dict] = {}
+    for r in rows:
+        key = (r["eye"], r["trajectory"], r["spacing"])
+        tag = "with_cc" if str(r["cc"]).lower() in ("true", "1", "1.0") else "without_cc"
+        m = merged.setdefault(key, {"eye": key[0], "trajectory": key[1], "spacing": key[2]})
+        m[f"mfme_um_{tag}"], m[f"cd_um_{tag}"] = r["mfme_um"], r["cd_um"]
+        m[f"tre_um_{tag}"] = r["tre_um"]
+    return [merged[k] for k in sorted(merged)]
+
+
+def table1_markdown(rows: list[dict]) -> str:
+    """Table 1 layout: ours / seed 000 in each cell (µm), the CD reduction by CC (%) and the
+    true TRE with CC."""
+    ref = reference_table1()
+    head = ("| eye | trajectory | spacing | " + " | ".join(TABLE1_HEAD)
+            + " | CD reduction % | true TRE CC |")
+    lines = [head, "|" + "---|" * (len(TABLE1_HEAD) + 5)]
+    for r in table1_rows(rows):
+        paper = ref.get((r["eye"], r["trajectory"], r["spacing"]), {})
+        cells = [f"{fmt_number(r.get(k))} / {fmt_number(paper.get(k))}" for k in TABLE1_KEYS]
+        cells.append(f"{fmt_number(cd_reduction(r), 0)} / {fmt_number(cd_reduction(paper), 0)}")
+        lines.append(f"| {r['eye']} | {r['trajectory']} | {r['spacing']} | "
+                     + " | ".join(cells) + f" | {fmt_number(r.get('tre_um_with_cc'))} |")
+    return "\n".join(lines)
+
+
+def cd_reduction(row: dict) -> float:
+    """How much lower CD is with CC than without [%] (Table 1's "error reduction"), NaN where
+    either is missing."""
+    off, on = row.get("cd_um_without_cc", np.nan), row.get("cd_um_with_cc", np.nan)
+    return 100.0 * (1.0 - on / off) if np.isfinite(off) and np.isfinite(on) and off > 0 \
+        else float("nan")
+
+
+def reference_note(rows: list[dict]) -> str:
+    """Which iiOCT cloud the runs' MFME and CD are measured against, and the crop radii."""
+    refs = sorted({r["evaluation_reference"] for r in rows
+                   if isinstance(r.get("evaluation_reference"), str)})   # failed runs: NaN
+    radii = [r["crop_radius_mm"] for r in rows if np.isfinite(r.get("crop_radius_mm", np.nan))]
+    text = {"dense_grid": "the dense 10 × 10 mm S1 grid scan every trajectory derives from "
+                          "(seed 000)",
+            "trajectory": "each run's own iiOCT cloud"}
+    where = "; ".join(text.get(ref, ref) for ref in refs) or "not recorded"
+    crop = (f" CD crop radius {min(radii):.2f}–{max(radii):.2f} mm about the fovea."
+            if radii else "")
+    return (f"iiOCT fiducials and Chamfer target: {where}.{crop} `cd_um_trajectory` in "
+            "sweep.csv is the CD against the run's own cloud.")
+
+
+def fmt_number(v, digits: int = 1) -> str:
+    """A table cell: ``v`` with ``digits`` decimals, "–" for None or a non-finite value."""
+    return "–" if v is None or not np.isfinite(float(v)) else f"{float(v):.{digits}f}"
+
+
+def paired_ttest(without_cc: np.ndarray, with_cc: np.ndarray) -> tuple[float, float]:
+    """Paired t-test of per-point distances (same OCT points): (t statistic, two-sided p)."""
+    from scipy.stats import ttest_rel
+
+    res = ttest_rel(without_cc, with_cc)
+    return float(res.statistic), float(res.pvalue)
+
+
+def histogram_png(without_cc: np.ndarray, with_cc: np.ndarray, title: str, out: Path) -> Path:
+    """Fig. 7: histograms of per-point nearest distances [µm] without and with CC."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.0, 3.6), dpi=120)
+    top = np.percentile(np.concatenate([without_cc, with_cc]) * 1e6, 99)
+    bins = np.linspace(0.0, top, 60)
+    ax.hist(without_cc * 1e6, bins=bins, alpha=0.6, label=f"without CC (mean {without_cc.mean() * 1e6:.0f} µm)")
+    ax.hist(with_cc * 1e6, bins=bins, alpha=0.6, label=f"with CC (mean {with_cc.mean() * 1e6:.0f} µm)")
+    ax.set_xlabel("distance to the nearest iiOCT reference point [µm]")
+    ax.set_ylabel("OCT points")
+    ax.set_title(title)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
+def write_report(folder: Path) -> Path:
+    """report.md, table1.csv and the Fig. 7 histograms of a sweep folder; returns report.md."""
+    folder = Path(folder)
+    table = folder / "sweep.csv"
+    if not table.exists():
+        raise FileNotFoundError(f"{table}: no sweep table; expected the output folder of "
+                                "'eyesim sweep'")
+    rows = read_rows(table)
+    _write_table1_csv(folder / "table1.csv", table1_rows(rows))
+    parts = [f"# eyesim sweep: {len(rows)} runs\n",
+             "## Table 1 (seed 000): ours / paper, µm\n", table1_markdown(rows), "",
+             reference_note(rows), "",
+             "## Curvature\n", radii_markdown(rows), "", "## Fig. 7: per-point distances\n",
+             *_histograms(folder, rows), "## Runs\n", runs_markdown(rows)]
+    out = folder / "report.md"
+    out.write_text("\n".join(parts) + "\n")
+    return out
+
+
+def _write_table1_csv(path: Path, rows: list[dict]) -> None:
+    keys = ("eye", "trajectory", "spacing") + TABLE1_KEYS + (
+        "cd_reduction_pct", "tre_um_without_cc", "tre_um_with_cc")
+    write_csv(path, [r | {"cd_reduction_pct": cd_reduction(r)} for r in rows], keys)
+
+
+def radii_markdown(rows: list[dict]) -> str:
+    """Sphere radii per eye (mean over runs) beside seed 000's."""
+    paper = {"model_eye": (9.356, 20.6, 9.373), "porcine": (10.706, 28.8, 11.166)}
+    lines = ["| eye | R iiOCT mm | R OCT before CC mm | R OCT after CC mm |", "|---|---|---|---|"]
+    for eye in sorted({r["eye"] for r in rows}):
+        sel = [r for r in rows if r["eye"] == eye and r["status"] == "ok"]
+        cc = [r for r in sel if _is_cc(r)]
+        vals = [np.nanmean([r[k] for r in (cc if "after" in k else sel)]) if sel else np.nan
+                for k in ("radius_iioct_mm", "radius_oct_before_cc_mm", "radius_oct_after_cc_mm")]
+        ref = paper.get(eye, (np.nan,) * 3)
+        lines.append(f"| {eye} | " + " | ".join(f"{v:.3f} / {p}" for v, p in zip(vals, ref)) + " |")
+    return "\n".join(lines)
+
+
+def runs_markdown(rows: list[dict]) -> str:
+    """One line per run: status, true TRE, acquisition time, iiOCT points, stage times."""
+    lines = ["| run | status | TRE µm | acquisition s | iiOCT pts | sim s | ICP s |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['run']} | {r['status']} | {fmt_number(r.get('tre_um'))} | "
+                     f"{fmt_number(r.get('acquisition_time_s'))} | {fmt_number(r.get('n_iioct_points'))} | "
+                     f"{fmt_number(r.get('t_simulation_s'))} | {fmt_number(r.get('t_icp_s'))} |")
+    return "\n".join(lines)
+
+
+def _is_cc(row: dict) -> bool:
+    return str(row["cc"]).lower() in ("true", "1", "1.0")
+
+
+def _histograms(folder: Path, rows: list[dict]) -> list[str]:
+    """A histogram PNG and paired t-test per (eye, trajectory, spacing) with both CC runs, over
+    the OCT points inside both runs' Chamfer crops."""
+    out = []
+    pairs = {}
+    for r in rows:
+        pairs.setdefault((r["eye"], r["trajectory"], r["spacing"]), {})[_is_cc(r)] = r
+    for (eye, traj, sp), pair in sorted(pairs.items()):
+        if len(pair) < 2 or any(not (folder / p["run"] / "distances.npz").exists()
+                                for p in pair.values()):
+            continue
+        a = np.load(folder / pair[False]["run"] / "distances.npz")
+        b = np.load(folder / pair[True]["run"] / "distances.npz")
+        both = a["in_crop"] & b["in_crop"]                 # the same OCT points, both runs
+        if both.sum() < 2:
+            out.append(f"{eye} {traj} {sp}: no OCT points inside both runs' crops\n")
+            continue
+        off, on = a["distances"][both], b["distances"][both]
+        t, p = paired_ttest(off, on)
+        name = f"fig7_{eye}_{traj}_{sp}.png"
+        histogram_png(off, on, f"{eye} {traj} {sp}", folder / name)
+        out += [f"![{eye} {traj} {sp}]({name})",
+                f"{eye} {traj} {sp}: mean {off.mean() * 1e6:.0f} → {on.mean() * 1e6:.0f} µm; "
+                f"paired t-test t = {t:.1f}, {_p_text(p)} (seed 000: p < 1e-18)\n"]
+    return out
+
+
+def _p_text(p: float) -> str:
+    """'p = 3.1e-05', or 'p < 1e-300' where the double underflows."""
+    return "p < 1e-300" if p == 0.0 else f"p = {p:.2g}"

@@ -1,0 +1,103 @@
+"""Scenario files: a strict pydantic schema (unknown keys are errors), units in the key names,
+converted to SI once by ``Scenario.si()``.
+
+A scenario file is TOML; ``load(path)`` returns a validated ``Scenario`` or raises
+``ScenarioError`` listing every problem, one line per bad field.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field
+
+from ..strict import Strict
+
+
+class EyeSection(Strict):
+    preset: Literal["model_eye", "porcine"]
+    closed_sky: bool = False
+
+
+class RobotSection(Strict):
+    name: Literal["sher", "rcm4dof"]
+    mode: Literal["kinematic", "physics"] = "kinematic"
+    encoder_noise_um: float = Field(1.0, ge=0.0)
+
+
+class TrajectorySection(Strict):
+    name: Literal["T1", "T2"]
+    spacing: Literal["S1", "S2", "S3"]
+    source: Literal["subsampled", "acquired"] = "subsampled"
+    speed_mm_s: float | None = Field(None, gt=0.0)   # None: spacing x rate (seed 000)
+    rate_hz: float = Field(40.0, gt=0.0)
+    standoff_mm: float = Field(3.0, gt=0.0)
+
+
+class IioctSection(Strict):
+    distance_noise_um: float = Field(5.0, ge=0.0)
+
+
+class OctSection(Strict):
+    grid: tuple[int, int] = (512, 128)
+    annotation_noise_um: float = Field(10.0, ge=0.0)
+    pose_offset_mm: float = Field(2.0, ge=0.0)
+
+
+class IcpSection(Strict):
+    max_distance_um: float = Field(20.0, gt=0.0)
+    max_iterations: int = Field(100, ge=1)
+    relative_rmse: float = Field(1e-6, gt=0.0)
+    coarse_distance_um: float | None = Field(80.0, gt=0.0)
+
+
+class CpdSection(Strict):
+    """Seed 000's CPD. It gives alpha without a unit and no beta; pycpd's defaults with the
+    clouds in µm reproduce all three findings of its Fig. 8 (alpha = 2 leaves the curvature,
+    0.0003 is best, 0.00005 leaves uncorrected points), with the clouds in mm alpha = 2
+    already bends the cloud fully. So alpha is per µm² (0.0003 µm^-2 = 3e8 m^-2) and beta 2 µm:
+    at the 300 µm node spacing the kernel is the identity and alpha alone holds each node back.
+    A list [x, y, z] weights each axis (the lateral-penalised variant)."""
+
+    alpha_per_um2: float | tuple[float, float, float] = 0.0003
+    beta_um: float = Field(2.0, gt=0.0)
+    w: float = Field(0.0, ge=0.0, lt=1.0)
+    spacing_um: float = Field(300.0, gt=0.0)
+    max_iterations: int = Field(100, ge=1)
+
+
+class PipelineSection(Strict):
+    curvature_correction: bool = True
+    method: Literal["icp", "cpd"] = "icp"
+    icp: IcpSection = IcpSection()
+    cpd: CpdSection = CpdSection()
+
+
+class EvaluationSection(Strict):
+    """Which iiOCT cloud the iiOCT side of MFME and CD (fiducials, Chamfer target) comes from.
+
+    "dense_grid" (seed 000): the dense 10 x 10 mm S1 grid scan of the same rig and eye, which
+    seed 000 records and derives every trajectory from, "ensuring highly resolved fiducial
+    markers for all robot trajectories and enhancing comparability". A sparse or patchy
+    trajectory is then judged by how well it registers, not by how sparsely it samples: seed
+    000's T2 CD without CC equals T1's (the same crop), and its T2 S3 CD with CC, 53.3 µm, is
+    below the ~70 µm that the 300 µm grid spacing alone would give under eq. 8 against the
+    run's own cloud. "trajectory": the run's own iiOCT cloud (the registration target).
+    """
+
+    reference: Literal["dense_grid", "trajectory"] = "dense_grid"
+
+
+class Scenario(Strict):
+    """One registration run (seed 000)."""
+
+    name: str
+    kind: Literal["registration"] = "registration"
+    seed: int = 0
+    eye: EyeSection
+    robot: RobotSection
+    trajectory: TrajectorySection
+    iioct: IioctSection = IioctSection()
+    oct: OctSection = OctSection()
+    pipeline: PipelineSection = PipelineSection()
+    evaluation: EvaluationSection = EvaluationSection()

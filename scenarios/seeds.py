@@ -1,0 +1,16 @@
+"""Random streams: one independent ``numpy.random.Generator`` per purpose, all spawned from a
+scenario's one seed, so a run gives the same figures alone or inside a batch."""
+
+from __future__ import annotations
+
+import numpy as np
+
+STREAMS = ("iioct", "oct", "annotate_iioct", "annotate_oct")
+
+
+def streams(seed: int, names: tuple[str, ...] = STREAMS,
+            domain: int | None = None) -> dict[str, np.random.Generator]:
+    """One independent Generator per purpose in ``names``, all from ``seed``; ``domain`` keeps
+    the streams of another kind of run (seed 001's calibration: 1) apart from these."""
+    root = np.random.SeedSequence(seed if domain is None else [seed, domain])
+    return {name: np.random.default_rng(s) for name, s in zip(names, root.spawn(len(names)))}
