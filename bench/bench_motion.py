@@ -46,7 +46,7 @@ def run(spacing: float) -> None:
         waypoints = serpentine(SIDE, spacing, center)
         for mode, target in TARGETS.items():
             start = time.perf_counter()
-            acq = motion.acquire(rig, waypoints, np.random.default_rng(0), mode=mode)
+            acq = motion.drive(rig, waypoints, np.random.default_rng(0), mode=mode)
             wall = time.perf_counter() - start
             truth = np.linalg.norm(acq.truth.positions - acq.commanded, axis=1)
             meas = np.linalg.norm(acq.positions - acq.commanded, axis=1)

@@ -12,8 +12,8 @@ term c = (2 pi sigma^2)^(3/2) w / (1 - w) M / N, without the M x N matrix:
   tile's centre o, radius rho) with per-centroid coefficients, so float32 keeps ~1e-7 relative
   accuracy on the kernel; tile sums go back to the origin and are accumulated in float64;
 - groups of tiles run as stacked matrix products of about _BLOCK_ENTRIES entries (cache
-  sized) with OpenBLAS held to one thread: its thread pool makes these small products 2-10
-  times slower, the more so when other jobs hold a core (``single_threaded_blas``);
+  sized) with OpenBLAS held to one thread, whose thread pool only slows these small products
+  down (``single_threaded_blas``; docs/notes.md#cpd-speed);
 - kernel rows whose float32 sum underflows (a target point >~ 9 sigma from every centroid)
   are recomputed in float64 relative to their largest entry, so every target point keeps its
   full weight, as in exact arithmetic.

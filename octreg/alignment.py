@@ -18,13 +18,13 @@ from scipy.spatial.transform import Rotation
 
 from .errors import MissingLandmarkError, OctregError
 from .landmarks import Landmarks
-from .sphere import Sphere
+from .sphere import Sphere, as_sphere
 from .validation import as_points
 
 
 def initial_alignment(src_points, src_landmarks: Landmarks, tgt_landmarks: Landmarks,
                       sphere_src: Sphere, sphere_tgt: Sphere) -> np.ndarray:
-    """Return the 4x4 ``T_tgt_src`` of the initial alignment (eqs. 4–5).
+    """Return the (4, 4) ``T_target_source`` of the initial alignment (eqs. 4–5).
 
     src_points: (N, 3) source cloud [m], used to check that it is a bowl opening toward its
     sphere centre. Spheres are those fitted in each cloud's own frame.
@@ -32,6 +32,8 @@ def initial_alignment(src_points, src_landmarks: Landmarks, tgt_landmarks: Landm
     src = as_points(src_points, "initial_alignment src_points")
     _require_landmarks(src_landmarks, "src_landmarks")
     _require_landmarks(tgt_landmarks, "tgt_landmarks")
+    sphere_src = as_sphere(sphere_src, "sphere_src")
+    sphere_tgt = as_sphere(sphere_tgt, "sphere_tgt")
     n_src = sphere_src.center - src_landmarks.fovea
     n_tgt = sphere_tgt.center - tgt_landmarks.fovea
     _check_bowl(src, src_landmarks.fovea, n_src)

@@ -23,16 +23,13 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from .errors import DegenerateFitError, InvalidCloudError, OctregError, TooFewPointsError
-from .validation import as_points
+from .errors import (ConfigurationError, DegenerateFitError, InvalidCloudError,
+                     InvalidModelError, TooFewPointsError)
+from .validation import as_count, as_nonnegative, as_points
 
 MODELS = {"affine": 4, "similarity": 3}        # model -> minimum number of points
 _RANK_RTOL = 1e-9                               # singular-value ratio below which rank drops
 _LM_TOL = 1e-15
-
-
-class InvalidModelError(OctregError, ValueError):
-    """An unknown calibration model name."""
 
 
 @dataclass(frozen=True)
@@ -83,7 +80,7 @@ def fit_affine_lm(oct_points, robot_points, model: str = "affine",
     Raises InvalidModelError, InvalidCloudError (shapes, NaN), TooFewPointsError, and
     DegenerateFitError for coplanar / collinear configurations.
     """
-    if model not in MODELS:
+    if not isinstance(model, str) or model not in MODELS:
         raise InvalidModelError(
             f"fit_affine_lm: expected model in {sorted(MODELS)}, got {model!r}")
     x = as_points(oct_points, "fit_affine_lm oct_points", min_points=MODELS[model])
@@ -114,11 +111,13 @@ def calibration_positions(n: int, lower, upper, rng: np.random.Generator,
     when the smallest singular value of its centred box-normalised coordinates over sqrt(n)
     is >= min_spread (a uniform cube gives about 0.29), so it is far from coplanar.
     """
-    if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 4:
+    if as_count(n, "calibration_positions n") < 4:
         raise TooFewPointsError(f"calibration_positions: expected an integer n >= 4, got {n!r}")
     if not isinstance(rng, np.random.Generator):
-        raise InvalidCloudError(
+        raise ConfigurationError(
             f"calibration_positions: expected a numpy.random.Generator, got {type(rng).__name__}")
+    as_nonnegative(min_spread, "min_spread")
+    as_count(max_tries, "max_tries")
     lo, hi = _box(lower, upper)
     for _ in range(max_tries):
         q = (np.stack([rng.permutation(n) for _ in range(3)], axis=1) + rng.random((n, 3))) / n
@@ -212,14 +211,18 @@ def _check_spread(p: np.ndarray, model: str, name: str) -> float:
 
 
 def _box(lower, upper) -> tuple[np.ndarray, np.ndarray]:
-    lo, hi = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+    """The corners (3,), (3,) [m] of the box, finite with lower < upper, or ConfigurationError."""
+    try:
+        lo, hi = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+    except (TypeError, ValueError):
+        lo = hi = np.full(1, np.nan)
     finite = np.isfinite(lo).all() and np.isfinite(hi).all()
     if lo.shape != (3,) or hi.shape != (3,) or not finite:
-        raise InvalidCloudError(
+        raise ConfigurationError(
             f"calibration_positions: expected finite (3,) lower and upper corners [m], got "
             f"{lower!r}, {upper!r}")
     if not (hi > lo).all():
-        raise DegenerateFitError(
+        raise ConfigurationError(
             f"calibration_positions: expected lower < upper on every axis, got {lo}, {hi}")
     return lo, hi
 

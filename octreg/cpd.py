@@ -3,38 +3,32 @@
 The GMM centroids are the moving source points Y (M, 3), the data the target X (N, 3); the
 deformation is Y + G W with G_ij = exp(-|y_i - y_j|^2 / (2 beta^2)). Every update is pycpd's
 ``DeformableRegistration`` (the same alpha, beta, w, sigma^2 start, sigma^2 update and stopping
-test; a test checks the transformed points against pycpd's within 1 µm). What differs is how
-the sums are formed, so that seed 000's sizes (~1 200 x 40 000) take a fraction of a second
-where pycpd takes a minute: the E-step over spatial tiles of the target (``_cpd_estep``) and
-the M-step on a pivoted-Cholesky factor G ~= L L^T of rank k (residual diagonal below
-``_KERNEL_TOLERANCE``), solved in k unknowns (pycpd's M x M solve is the same equation, k = M);
-when the nodes lie so far apart that G is the identity (beta of a few µm against 300 µm
-nodes) the M-step is diagonal and no factor is formed.
+test; a test checks the transformed points against pycpd's within 1 µm). Only the sums are
+formed differently, so that seed 000's sizes run fast (docs/notes.md#cpd-speed): the E-step
+over spatial tiles of the target (``_cpd_estep``) and the M-step on a pivoted-Cholesky factor
+G ~= L L^T of rank k (residual diagonal below ``_KERNEL_TOLERANCE``) solved in k unknowns
+(pycpd's M x M solve is the same equation, k = M), or a diagonal M-step when the nodes lie so
+far apart that G is the identity (beta of a few µm against 300 µm nodes).
 
-Differences from pycpd outside its useful range: a target point more than ~37 sigma from every
-source point keeps its weight here (pycpd's float64 kernel underflows and drops it), and an
-exact fit (sigma^2 rounding to <= 0) stops with sigma2 = 0 where pycpd goes on with
-tolerance / 10.
+Outside pycpd's useful range: a target point more than ~37 sigma from every source point keeps
+its weight here (pycpd's float64 kernel underflows and drops it), and an exact fit (sigma^2
+rounding to <= 0) stops with sigma2 = 0 where pycpd goes on with tolerance / 10.
 
 Seed 000 runs CPD on the OCT cloud downsampled to 300 µm (``voxel_downsample``) and moves the
 dense cloud by the distance-weighted displacements of its 4 nearest downsampled points
 (``transfer_displacements``).
 
 Lateral-penalised CPD (seed 000's proposed deformation prior): alpha may be one value or one
-per axis, (alpha_x, alpha_y, alpha_z). The M-step's three coordinates decouple,
-(diag(P1) G + alpha_d sigma^2 I) W_d = (P X - diag(P1) Y)_d, so each column of W is solved with
-its own alpha_d (the prior is an independent Gaussian process per coordinate, weighted by
-alpha_d); a large alpha_x = alpha_y with a small alpha_z lets the cloud deform mostly along z
-(depth in the eye frame near the fovea). ``lateral_alpha(alpha_z, ratio)`` builds that vector.
-The prior acts through alpha_d sigma^2 against diag(P1) G, which is small once sigma^2 has
-shrunk, so the ratio has to be large: on seed 000's clouds (bench/bench_cpd.py), alpha_z =
-300 m^-2 with ratio 1e8 brings the largest lateral displacement from 1.1 mm down to 0.1 mm.
-The axes are those of the frame the clouds are given in, so per-axis alpha, unlike a scalar
-one, is not rotation invariant. Equal entries give the scalar result bit for bit.
+per axis, (alpha_x, alpha_y, alpha_z) (``lateral_alpha``). The M-step's coordinates decouple,
+(diag(P1) G + alpha_d sigma^2 I) W_d = (P X - diag(P1) Y)_d, so each column of W has its own
+alpha_d; the prior acts through alpha_d sigma^2 against diag(P1) G, small once sigma^2 has
+shrunk, so the ratio has to be large (docs/notes.md#cpd-lateral-penalty). The axes are the
+clouds' frame's, so per-axis alpha is not rotation invariant; equal entries give the scalar
+result bit for bit.
 
-Units: points [m], beta [m], alpha [m^-2] (alpha sigma^2 is dimensionless, so alpha scales as
-the inverse square of the length unit: pycpd's alpha for coordinates in mm is 1e6 x smaller
-than here), tolerance on |delta sigma^2| [m^2].
+Units: points [m], beta [m], alpha [m^-2], tolerance on |delta sigma^2| [m^2]; alpha sigma^2
+is dimensionless, so alpha scales as the inverse square of the length unit
+(docs/notes.md#cpd-units).
 """
 
 from __future__ import annotations
@@ -49,13 +43,43 @@ from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
 from ._cpd_estep import Moments, expectation, make_tiles, single_threaded_blas
-from .errors import DegenerateFitError, OctregError
-from .validation import as_points
+from .errors import ConfigurationError, DegenerateFitError, InvalidCloudError
+from .validation import as_count, as_nonnegative, as_points, as_positive, as_real
 
 _KERNEL_TOLERANCE = 1e-12  # residual diagonal of the pivoted Cholesky factor of G
 _DENSE_KERNEL_POINTS = 4096  # up to this many source points G is factored whole (<= 128 MiB)
 _RANK_SHARE = 1e-6         # M-step: columns with pivot residual < this x min(alpha) sigma^2
 _IDENTITY_KERNEL = 1e-16   # G is taken as I when every off-diagonal entry is below this
+
+
+@dataclass(frozen=True)
+class CPDConfig:
+    """Nonrigid CPD settings, SI; the keyword defaults of ``cpd_nonrigid``, ``voxel_downsample``
+    and ``transfer_displacements`` are these fields'.
+
+    alpha [m^-2]: a float or (3,) per axis (x, y, z of the target frame); beta [m]: kernel
+    width; their defaults are seed 000's 0.0003 and 2 read per µm (docs/notes.md#cpd-units).
+    w: outlier weight in [0, 1); max_iterations; tolerance on |delta sigma^2| [m^2] (pycpd's
+    0.001 in mm^2); spacing [m]: voxel downsampling of the aligned OCT cloud (seed 000:
+    300 µm); neighbours: the dense transfer's k (seed 000: 4).
+    """
+
+    alpha: float | tuple[float, float, float] = 3e8
+    beta: float = 2e-6
+    w: float = 0.0
+    max_iterations: int = 100
+    tolerance: float = 1e-9
+    spacing: float = 300e-6
+    neighbours: int = 4
+
+    def __post_init__(self):
+        _alpha_vector(self.alpha)
+        _check_parameters(self.beta, self.max_iterations, self.tolerance, self.w)
+        as_positive(self.spacing, "spacing", "a positive voxel edge [m]")
+        as_count(self.neighbours, "neighbours")
+
+
+_D = CPDConfig                  # its field defaults are the functions' below
 
 
 @dataclass(frozen=True)
@@ -78,8 +102,8 @@ class NonrigidResult:
 
 
 def cpd_nonrigid(src, tgt, alpha: float | Sequence[float], beta: float,
-                 max_iterations: int = 100, tolerance: float = 1e-9,
-                 w: float = 0.0) -> NonrigidResult:
+                 max_iterations: int = _D.max_iterations, tolerance: float = _D.tolerance,
+                 w: float = _D.w) -> NonrigidResult:
     """Deform (M, 3) ``src`` onto (N, 3) ``tgt`` [m] by nonrigid CPD (Fig. 4 of the paper).
 
     alpha [m^-2]: regularisation weight (lambda of the paper, pycpd's alpha), a positive float
@@ -118,30 +142,11 @@ def cpd_nonrigid(src, tgt, alpha: float | Sequence[float], beta: float,
                           pair_fraction=pairs / (iterations * len(X) * len(Y)))
 
 
-def _real(value, name: str) -> float:
-    """``value`` as a float, or OctregError if it is not a real number (bools excluded)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise OctregError(f"{name}: expected a real number, got {value!r}")
-    return float(value)
-
-
-def _positive(value, name: str, expected: str = "a positive finite value") -> float:
-    """``value`` as a float when it is a finite real > 0, else OctregError "<name>: expected
-    <expected>, got <value>" (``_real``'s error when it is no real number)."""
-    if not (np.isfinite(_real(value, name)) and value > 0):
-        raise OctregError(f"{name}: expected {expected}, got {value}")
-    return float(value)
-
-
-def _is_integer(value) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
-
-
 def lateral_alpha(alpha_z: float, ratio: float) -> tuple[float, float, float]:
     """(alpha_x, alpha_y, alpha_z) = (ratio alpha_z, ratio alpha_z, alpha_z) [m^-2] for
     ``cpd_nonrigid``: lateral displacement penalised ``ratio`` times more than displacement
     along z (ratio > 1 favours depth; module docstring for how large it has to be)."""
-    alpha_z, ratio = _positive(alpha_z, "alpha_z"), _positive(ratio, "ratio")
+    alpha_z, ratio = as_positive(alpha_z, "alpha_z"), as_positive(ratio, "ratio")
     lateral = ratio * alpha_z
     return (lateral, lateral, alpha_z)
 
@@ -153,25 +158,23 @@ def _alpha_vector(alpha) -> np.ndarray:
     except ValueError:                               # ragged nesting
         values = np.empty(0, dtype=object)
     if values.ndim == 0:
-        return np.full(3, _positive(alpha, "alpha", "a positive finite value [m^-2] (or "
-                                                    "three, one per axis)"))
+        return np.full(3, as_positive(alpha, "alpha", "a positive finite value [m^-2] (or "
+                                                      "three, one per axis)"))
     if values.shape != (3,) or values.dtype.kind not in "iuf":
-        raise OctregError(f"alpha: expected a real or a (3,) sequence of reals (alpha_x, "
+        raise ConfigurationError(f"alpha: expected a real or a (3,) sequence of reals (alpha_x, "
                           f"alpha_y, alpha_z) [m^-2], got {alpha!r}")
     if not (np.all(np.isfinite(values)) and np.all(values > 0)):
-        raise OctregError(f"alpha: expected positive finite values (alpha_x, alpha_y, "
+        raise ConfigurationError(f"alpha: expected positive finite values (alpha_x, alpha_y, "
                           f"alpha_z) [m^-2], got {values.tolist()}")
     return values.astype(float)
 
 
 def _check_parameters(beta, max_iterations, tolerance, w) -> None:
-    _positive(beta, "beta", "a positive finite value [m]")
-    if not _is_integer(max_iterations) or max_iterations < 1:
-        raise OctregError(f"max_iterations: expected an integer >= 1, got {max_iterations!r}")
-    if not (np.isfinite(_real(tolerance, "tolerance")) and tolerance >= 0):
-        raise OctregError(f"tolerance: expected a finite value >= 0 [m^2], got {tolerance}")
-    if not (np.isfinite(_real(w, "w")) and 0.0 <= w < 1.0):
-        raise OctregError(f"w: expected an outlier weight in [0, 1), got {w}")
+    as_positive(beta, "beta", "a positive finite value [m]")
+    as_count(max_iterations, "max_iterations")
+    as_nonnegative(tolerance, "tolerance", "a finite value >= 0 [m^2]")
+    if not 0.0 <= as_real(w, "w", "an outlier weight in [0, 1)") < 1.0:
+        raise ConfigurationError(f"w: expected an outlier weight in [0, 1), got {w}")
 
 
 def _initial_sigma2(X: np.ndarray, Y: np.ndarray) -> float:
@@ -268,7 +271,8 @@ def _updated_sigma2(mom: Moments, step: np.ndarray) -> float:
     return float(np.sum(total) / (np.sum(mom.p1) * 3.0))
 
 
-def transfer_displacements(dense, sparse, displacement, k: int = 4) -> np.ndarray:
+def transfer_displacements(dense, sparse, displacement,
+                           k: int = _D.neighbours) -> np.ndarray:
     """Move (K, 3) ``dense`` [m] by the inverse-distance-weighted (M, 3) ``displacement`` of its
     k nearest (M, 3) ``sparse`` points (seed 000: k = 4, k-d tree), ``sparse`` being the
     downsampled cloud before the deformation (``cpd_nonrigid``'s src); a dense point on a sparse
@@ -277,12 +281,10 @@ def transfer_displacements(dense, sparse, displacement, k: int = 4) -> np.ndarra
     S = as_points(sparse, "sparse points")
     U = as_points(displacement, "displacement")
     if len(U) != len(S):
-        raise OctregError(f"displacement: expected one row per sparse point ({len(S)}), "
-                          f"got {len(U)}")
-    if not _is_integer(k) or not 1 <= k <= len(S):
-        raise OctregError(f"k: expected an integer in [1, {len(S)}] (the sparse points), "
-                          f"got {k!r}")
-    d, idx = cKDTree(S).query(P, k=int(k))
+        raise InvalidCloudError(f"displacement: expected one row per sparse point ({len(S)}), "
+                                f"got {len(U)}")
+    k = as_count(k, "k (at most the sparse points)", 1, len(S))
+    d, idx = cKDTree(S).query(P, k=k)
     d, idx = d.reshape(len(P), -1), idx.reshape(len(P), -1)
     exact = d == 0
     with np.errstate(divide="ignore"):
@@ -291,11 +293,11 @@ def transfer_displacements(dense, sparse, displacement, k: int = 4) -> np.ndarra
     return P + np.einsum("ij,ijk->ik", weight, U[idx])
 
 
-def voxel_downsample(points, spacing: float = 300e-6) -> np.ndarray:
+def voxel_downsample(points, spacing: float = _D.spacing) -> np.ndarray:
     """Centroids of the points in each cubic voxel of edge ``spacing`` [m] (grid anchored at the
     cloud's minimum corner), ordered by voxel index: (V, 3) [m]."""
     P = as_points(points, "points")
-    _positive(spacing, "spacing", "a positive voxel edge [m]")
+    spacing = as_positive(spacing, "spacing", "a positive voxel edge [m]")
     keys = np.floor((P - P.min(axis=0)) / spacing).astype(np.int64)
     _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
     sums = np.zeros((len(counts), 3))

@@ -18,12 +18,15 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import OctregError, RegistrationFailedError
-from .sphere import Sphere
-from .validation import as_points, as_vector3
+from .sphere import Sphere, as_sphere
+from .validation import as_points, as_positive, as_vector3
 
 
 def target_sphere_center(sphere_src: Sphere, target_radius: float, fovea) -> np.ndarray:
-    """Centre (3,) [m] of the target sphere tangent to ``sphere_src`` at the fovea."""
+    """Centre (3,) [m] of the target sphere of ``target_radius`` [m] tangent to ``sphere_src``
+    at the (3,) ``fovea`` [m]."""
+    sphere_src = as_sphere(sphere_src, "sphere_src")
+    target_radius = as_positive(target_radius, "target_radius", "a positive radius [m]")
     u = _axis(sphere_src, as_vector3(fovea, "fovea"))
     foot = sphere_src.center - sphere_src.radius * u     # touching point of both spheres
     return foot + target_radius * u
@@ -36,8 +39,8 @@ def correct_curvature(points, sphere_src: Sphere, target_radius: float, fovea) -
     Raises RegistrationFailedError when a line p -> centre misses the target sphere.
     """
     p = as_points(points, "correct_curvature points")
-    if not (np.isfinite(target_radius) and target_radius > 0):
-        raise OctregError(f"target_radius: expected a positive radius [m], got {target_radius}")
+    sphere_src = as_sphere(sphere_src, "sphere_src")
+    target_radius = as_positive(target_radius, "target_radius", "a positive radius [m]")
     fovea = as_vector3(fovea, "fovea")
     c_src = sphere_src.center
     c_tgt = target_sphere_center(sphere_src, target_radius, fovea)

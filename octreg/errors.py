@@ -1,8 +1,21 @@
-"""Exceptions raised by octreg; every message says what was expected and what was given."""
+"""Exceptions raised by octreg; every message says what was expected and what was given.
+
+Bad data (clouds, volumes, landmarks, transforms) and bad settings (parameters, configuration
+fields) have their own classes: a ``ConfigurationError`` is fixed in the call or the scenario,
+the others in the measurement.
+"""
 
 
 class OctregError(Exception):
     """Base class of every error raised by octreg."""
+
+
+class ConfigurationError(OctregError, ValueError):
+    """A parameter or setting has the wrong type, is out of range or names no valid choice."""
+
+
+class InvalidModelError(ConfigurationError):
+    """An unknown calibration model name, or an initial map that is not an AffineMap."""
 
 
 class InvalidCloudError(OctregError, ValueError):
@@ -23,3 +36,11 @@ class MissingLandmarkError(OctregError, ValueError):
 
 class RegistrationFailedError(OctregError):
     """A registration stage found no usable correspondences or left its domain."""
+
+
+class NeedleNotFoundError(OctregError):
+    """No needle with a tip inside the volume was found."""
+
+
+class TotalInternalReflectionError(OctregError, ValueError):
+    """The beam cannot enter the lower medium: n1 sin(theta_i) > n2."""

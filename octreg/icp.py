@@ -1,4 +1,4 @@
-"""Point-to-plane ICP, eq. 6 of seed 000, coarse to fine.
+"""Point-to-plane ICP, eq. 6 of seed 000, optionally coarse to fine.
 
 Target normals come from open3d (``estimate_normals``, k nearest neighbours; their sign does not
 matter to eq. 6). The Gauss–Newton loop itself is written here rather than calling open3d's
@@ -16,9 +16,10 @@ when both the fitness and the inlier RMSE change by less than ``relative_fitness
 ``relative_rmse`` (open3d's absolute-change test; RMSE in metres). A test checks it against
 open3d's ``registration_icp`` on the same data.
 
-Coarse to fine: the correspondence distance halves from ``coarse_distance`` down to
-``max_distance`` (the paper's 20 µm, where the final stage runs with the paper's criteria),
-coarse stages on a spatially uniform subsample of the source.
+Coarse to fine (``coarse_distance`` set; the default None runs the paper's single stage): the
+correspondence distance halves from ``coarse_distance`` down to ``max_distance``, where the
+final stage runs with the paper's criteria, coarse stages on a spatially uniform subsample of
+the source.
 """
 
 from __future__ import annotations
@@ -30,18 +31,50 @@ import open3d as o3d
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from .errors import OctregError, RegistrationFailedError
-from .validation import as_points, as_transform, transform_points
+from .errors import ConfigurationError, RegistrationFailedError
+from .validation import (as_choice, as_count, as_nonnegative, as_points, as_positive,
+                         as_transform, transform_points)
 
 _MIN_CORRESPONDENCES = 6
 _CORRESPONDENCE_BUDGET = 5000
+_COARSE_ITERATIONS = 30        # per coarse stage: open3d's default criteria
+ON_FAILURE = ("raise", "keep")
+
+
+@dataclass(frozen=True)
+class ICPConfig:
+    """Settings of ``icp_point_to_plane`` [m]; its keyword defaults are these field defaults.
+
+    Seed 000's printed values: max_distance 20 µm, max_iterations 100, relative_rmse 1e-6, one
+    stage (coarse_distance None). Library choices: relative_fitness 1e-6 (open3d's);
+    coarse_distance: start of a schedule halving to max_distance (docs/notes.md#icp-coarse-schedule);
+    max_source_points: source subsample (None: all); normal_neighbours: k of the target
+    normals, open3d's usual 30 (fewer keep fine features, docs/notes.md#normals-on-sparse-clouds);
+    min_motion [m]: a stage also ends when an update moves no source point farther (0: open3d's
+    criteria alone); on_failure: "raise" a RegistrationFailedError when a stage finds too few
+    correspondences, or "keep" the pose reached and say so in ``status``
+    (docs/notes.md#icp-on-failure).
+    """
+
+    max_distance: float = 20e-6
+    max_iterations: int = 100
+    relative_rmse: float = 1e-6
+    relative_fitness: float = 1e-6
+    coarse_distance: float | None = None
+    max_source_points: int | None = 10000
+    on_failure: str = "raise"
+    normal_neighbours: int = 30
+    min_motion: float = 0.1e-6
+
+    def __post_init__(self):
+        _check_config(self)
 
 
 @dataclass(frozen=True)
 class RegistrationResult:
     """Outcome of ``icp_point_to_plane``.
 
-    T: (4, 4) T_tgt_src; fitness: share of source points with a target point within
+    T: (4, 4) T_target_source; fitness: share of source points with a target point within
     max_distance at T; rmse: RMS distance of those pairs [m]; iterations: Gauss–Newton updates
     over all stages; n_correspondences; information: (6, 6) normal matrix J^T J of eq. 6 at T in
     the coordinates (L*omega, t), L = RMS radius of the source about its centroid [m], so all
@@ -81,45 +114,73 @@ class _Target:
     tree: cKDTree
 
 
-def icp_point_to_plane(src, tgt, T_init=None, max_distance: float = 20e-6,
-                       max_iterations: int = 100, relative_rmse: float = 1e-6,
-                       relative_fitness: float = 1e-6, coarse_distance: float | None = 640e-6,
-                       max_source_points: int | None = 10000,
-                       normal_neighbours: int = 30,
-                       min_motion: float = 0.1e-6,
-                       on_failure: str = "raise") -> RegistrationResult:
+_D = ICPConfig                  # its field defaults are icp_point_to_plane's
+
+
+def icp_point_to_plane(src, tgt, T_init=None, max_distance: float = _D.max_distance,
+                       max_iterations: int = _D.max_iterations,
+                       relative_rmse: float = _D.relative_rmse,
+                       relative_fitness: float = _D.relative_fitness,
+                       coarse_distance: float | None = _D.coarse_distance,
+                       max_source_points: int | None = _D.max_source_points,
+                       normal_neighbours: int = _D.normal_neighbours,
+                       min_motion: float = _D.min_motion,
+                       on_failure: str = _D.on_failure) -> RegistrationResult:
     """Register (N, 3) ``src`` onto (M, 3) ``tgt`` [m] by point-to-plane ICP (eq. 6).
 
-    coarse_distance=None runs the paper's single stage; max_source_points=None uses the whole
-    source (on a sparse target more are kept, enough for ~5 000 expected correspondences at
-    max_distance); a stage also ends when an update moves no source point by more than
-    ``min_motion`` [m] (0 for open3d's criteria alone). on_failure: "raise" a
-    RegistrationFailedError when a stage finds too few correspondences, or "keep" the pose
-    reached and say so in ``status``.
+    T_init: (4, 4) T_target_source to start from (None: identity). The settings are
+    ``ICPConfig``'s (its docstring); max_source_points=None uses the whole source, and on a
+    sparse target more are kept, enough for ~5 000 expected correspondences at max_distance.
+    Raises ConfigurationError for a bad setting and RegistrationFailedError (on_failure
+    "raise") when a stage finds too few correspondences.
     """
+    cfg = ICPConfig(max_distance, max_iterations, relative_rmse, relative_fitness,
+                    coarse_distance, max_source_points, on_failure, normal_neighbours,
+                    min_motion)
     src = as_points(src, "icp source", min_points=_MIN_CORRESPONDENCES)
     tgt = as_points(tgt, "icp target", min_points=max(_MIN_CORRESPONDENCES, 3))
     T = np.eye(4) if T_init is None else as_transform(T_init, "T_init")
-    _check_parameters(max_distance, max_iterations, coarse_distance)
-    if on_failure not in ("raise", "keep"):
-        raise OctregError(f"on_failure: expected 'raise' or 'keep', got {on_failure!r}")
-    target = _prepare_target(tgt, normal_neighbours)
-    budget = _source_budget(tgt, max_distance, max_source_points)
-    total, subsets, status = 0, {}, "ok"
-    for distance, n_points, iters in _schedule(max_distance, coarse_distance, max_iterations,
-                                               budget):
+    target = _prepare_target(tgt, cfg.normal_neighbours)
+    T, iterations, status = _coarse_to_fine(src, target, T, cfg)
+    return _evaluate(src, target, T, cfg.max_distance, iterations, status)
+
+
+def _coarse_to_fine(src, target: _Target, T: np.ndarray, cfg: ICPConfig):
+    """Every stage of the schedule from T; returns (T, Gauss–Newton updates, status)."""
+    budget = _source_budget(target.points, cfg.max_distance, cfg.max_source_points)
+    total, subsets = 0, {}
+    for distance, n_points, iters in _schedule(cfg.max_distance, cfg.coarse_distance,
+                                               cfg.max_iterations, budget):
         if n_points not in subsets:
             subsets[n_points] = _subsample(src, n_points)
-        stop = _Stop(iters, relative_fitness, relative_rmse, min_motion)
+        stop = _Stop(iters, cfg.relative_fitness, cfg.relative_rmse, cfg.min_motion)
         try:
             T, n = _icp_stage(subsets[n_points], target, T, distance, stop)
         except RegistrationFailedError as exc:
-            if on_failure == "raise":
+            if cfg.on_failure == "raise":
                 raise
-            status = str(exc)
-            break
+            return T, total, str(exc)
         total += n
-    return _evaluate(src, target, T, max_distance, total, status)
+    return T, total, "ok"
+
+
+def _check_config(cfg: ICPConfig) -> None:
+    """ConfigurationError for any ICPConfig field of the wrong type or out of range."""
+    as_positive(cfg.max_distance, "max_distance", "a finite distance > 0 [m]")
+    as_count(cfg.max_iterations, "max_iterations")
+    as_nonnegative(cfg.relative_rmse, "relative_rmse", "a finite RMSE change >= 0 [m]")
+    as_nonnegative(cfg.relative_fitness, "relative_fitness", "a finite fitness change >= 0")
+    if cfg.coarse_distance is not None and as_positive(
+            cfg.coarse_distance, "coarse_distance", "None or a finite distance > 0 [m]") \
+            < cfg.max_distance:
+        raise ConfigurationError(
+            f"coarse_distance: expected None or >= max_distance ({cfg.max_distance} m), "
+            f"got {cfg.coarse_distance}")
+    if cfg.max_source_points is not None:
+        as_count(cfg.max_source_points, "max_source_points", _MIN_CORRESPONDENCES)
+    as_choice(cfg.on_failure, "on_failure", ON_FAILURE)
+    as_count(cfg.normal_neighbours, "normal_neighbours", 3)
+    as_nonnegative(cfg.min_motion, "min_motion", "a finite distance >= 0 [m]")
 
 
 def _source_budget(tgt: np.ndarray, distance: float, max_source_points: int | None):
@@ -132,8 +193,10 @@ def _source_budget(tgt: np.ndarray, distance: float, max_source_points: int | No
     return max(int(max_source_points), int(np.ceil(_CORRESPONDENCE_BUDGET / hit_probability)))
 
 
-def estimate_normals(points: np.ndarray, neighbours: int = 30) -> np.ndarray:
-    """Unit normals (N, 3) of a cloud by open3d's PCA over k nearest neighbours."""
+def estimate_normals(points, neighbours: int = ICPConfig.normal_neighbours) -> np.ndarray:
+    """Unit normals (N, 3) of an (N, 3) cloud [m] by open3d's PCA over k nearest neighbours."""
+    points = as_points(points, "estimate_normals points", min_points=3)
+    neighbours = as_count(neighbours, "neighbours", 3)
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     pcd.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(knn=neighbours))
     return np.asarray(pcd.normals).copy()
@@ -143,17 +206,6 @@ def _prepare_target(tgt: np.ndarray, neighbours: int) -> _Target:
     return _Target(tgt, estimate_normals(tgt, neighbours), cKDTree(tgt))
 
 
-def _check_parameters(max_distance, max_iterations, coarse_distance) -> None:
-    if not (np.isfinite(max_distance) and max_distance > 0):
-        raise OctregError(f"max_distance: expected a positive distance [m], got {max_distance}")
-    if int(max_iterations) < 1:
-        raise OctregError(f"max_iterations: expected >= 1, got {max_iterations}")
-    if coarse_distance is not None and not coarse_distance >= max_distance:
-        raise OctregError(
-            f"coarse_distance: expected None or >= max_distance ({max_distance}), "
-            f"got {coarse_distance}")
-
-
 def _schedule(max_distance, coarse_distance, max_iterations, max_source_points):
     """(distance, source size, iterations) per stage, coarse to fine; the last is the paper's."""
     stages = []
@@ -161,7 +213,7 @@ def _schedule(max_distance, coarse_distance, max_iterations, max_source_points):
         n_coarse = int(np.floor(np.log2(coarse_distance / max_distance) + 1e-9))
         coarse_points = None if max_source_points is None else max(max_source_points // 4, 500)
         for k in range(n_coarse, 0, -1):
-            stages.append((max_distance * 2.0 ** k, coarse_points, 30))
+            stages.append((max_distance * 2.0 ** k, coarse_points, _COARSE_ITERATIONS))
     stages.append((max_distance, max_source_points, int(max_iterations)))
     return stages
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .validation import as_vector3, transform_points
+from .validation import as_transform, as_vector3, transform_points
 
 
 @dataclass(frozen=True)
@@ -32,5 +32,6 @@ class Landmarks:
         return cls(fovea=arr[0], onh=arr[1])
 
     def transformed(self, T: np.ndarray) -> "Landmarks":
-        """The landmarks mapped by a 4x4 transform T_a_b (self in frame b)."""
+        """The landmarks mapped by a (4, 4) rigid transform T_a_b (self in frame b)."""
+        T = as_transform(T, "Landmarks.transformed T")
         return Landmarks.from_array(transform_points(T, self.as_array()))

@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .errors import InvalidCloudError, TooFewPointsError
-from .validation import as_points, transform_points
+from .errors import ConfigurationError, InvalidCloudError, TooFewPointsError
+from .validation import as_points, as_positive, as_transform, transform_points
 
 COVERAGE_CELL = 0.5e-3           # [m] footprint cell of the Chamfer crop's coverage test
 
@@ -26,16 +26,18 @@ def mfme(fiducials_a, fiducials_b) -> float:
     return float(np.mean(np.linalg.norm(a - b, axis=1)))
 
 
-def target_registration_error(T_tgt_src: np.ndarray, true_src, true_tgt) -> np.ndarray:
-    """Per-point distances (N,) [m] between true target points and mapped true source points.
+def target_registration_error(T_target_source: np.ndarray, true_src, true_tgt) -> np.ndarray:
+    """Per-point distances (N,) [m] between true target points (N, 3) [m] and true source
+    points (N, 3) [m] mapped by the (4, 4) rigid ``T_target_source``.
 
     Uses ground truth only: for evaluation, never inside the pipeline.
     """
+    T = as_transform(T_target_source, "T_target_source")
     src = as_points(true_src, "true source points")
     tgt = as_points(true_tgt, "true target points")
     if src.shape != tgt.shape:
         raise InvalidCloudError(f"TRE: expected matching point sets, got {src.shape} and {tgt.shape}")
-    return np.linalg.norm(transform_points(T_tgt_src, src) - tgt, axis=1)
+    return np.linalg.norm(transform_points(T, src) - tgt, axis=1)
 
 
 def nearest_distances(a, b) -> np.ndarray:
@@ -65,16 +67,13 @@ def crop_to_cylinder(a, b, crop_radius="auto", axis_xy=None, cell: float = COVER
     """Both clouds cropped to the z-parallel cylinder; returns (a_cropped, b_cropped)."""
     a = as_points(a, "crop a")
     b = as_points(b, "crop b")
-    axis = overlap_axis(a, b) if axis_xy is None else np.asarray(axis_xy, dtype=float)
-    if axis.shape != (2,) or not np.isfinite(axis).all():
-        raise InvalidCloudError(f"axis_xy: expected a finite (2,) x, y [m], got {axis!r}")
+    check_crop_radius(crop_radius)
+    axis = overlap_axis(a, b) if axis_xy is None else _axis_xy(axis_xy)
     radius = overlap_radius(a, b, axis, cell) if crop_radius == "auto" else float(crop_radius)
-    if crop_radius == "auto" and not radius > 0:
+    if not radius > 0:
         raise InvalidCloudError(
             f"crop 'auto': expected both clouds to surround the axis at {axis} [m], got an "
             "empty sector around it (overlap radius 0): the clouds do not overlap there")
-    if not radius > 0:
-        raise InvalidCloudError(f"crop_radius: expected 'auto' or a radius > 0 [m], got {crop_radius}")
     ka = np.linalg.norm(a[:, :2] - axis, axis=1) <= radius
     kb = np.linalg.norm(b[:, :2] - axis, axis=1) <= radius
     if not ka.any() or not kb.any():
@@ -82,6 +81,24 @@ def crop_to_cylinder(a, b, crop_radius="auto", axis_xy=None, cell: float = COVER
             f"crop: expected points of both clouds within {radius * 1e3:.3f} mm of the axis "
             f"{axis}, got {int(ka.sum())} and {int(kb.sum())}")
     return a[ka], b[kb]
+
+
+def check_crop_radius(crop_radius) -> None:
+    """ConfigurationError unless ``crop_radius`` is None, "auto" or a finite radius > 0 [m]."""
+    if crop_radius is None or (isinstance(crop_radius, str) and crop_radius == "auto"):
+        return
+    as_positive(crop_radius, "crop_radius", "None, 'auto' or a finite radius > 0 [m]")
+
+
+def _axis_xy(axis_xy) -> np.ndarray:
+    """axis_xy as a finite (2,) float64 [m], else ConfigurationError."""
+    try:
+        axis = np.asarray(axis_xy, dtype=np.float64)
+    except (TypeError, ValueError):
+        axis = np.full(1, np.nan)
+    if axis.shape != (2,) or not np.isfinite(axis).all():
+        raise ConfigurationError(f"axis_xy: expected a finite (2,) x, y [m], got {axis_xy!r}")
+    return axis
 
 
 def overlap_axis(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -101,7 +118,9 @@ def coverage_radius(points: np.ndarray, axis_xy: np.ndarray, cell: float = COVER
     (an occupied cell may be covered only in part). A sparse part (T2's spiral, coils 1 mm
     apart) does not count as coverage; a grid finer than the cell does.
     """
-    rel = points[:, :2] - np.asarray(axis_xy)
+    points, axis_xy = as_points(points, "coverage points"), _axis_xy(axis_xy)
+    cell = as_positive(cell, "cell", "a finite cell side > 0 [m]")
+    rel = points[:, :2] - axis_xy
     idx = np.floor(rel / cell + 0.5).astype(np.int64)
     reach = int(np.abs(idx).max()) + 1
     occupied = np.zeros((2 * reach + 1, 2 * reach + 1), dtype=bool)
@@ -112,7 +131,7 @@ def coverage_radius(points: np.ndarray, axis_xy: np.ndarray, cell: float = COVER
     return float(max(np.linalg.norm(nearest, axis=1).min() - 0.5 * cell, 0.0))
 
 
-def overlap_radius(a: np.ndarray, b: np.ndarray, axis_xy: np.ndarray,
-                   cell: float = COVERAGE_CELL) -> float:
-    """The maximum cylinder radius [m] about axis_xy inside which both clouds overlap."""
+def overlap_radius(a, b, axis_xy, cell: float = COVERAGE_CELL) -> float:
+    """The maximum cylinder radius [m] about the (2,) axis_xy [m] inside which both (N, 3)
+    clouds a and b [m] overlap (``coverage_radius`` of each)."""
     return min(coverage_radius(a, axis_xy, cell), coverage_radius(b, axis_xy, cell))

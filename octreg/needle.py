@@ -41,22 +41,17 @@ learned one, plugs into ``locate_tip``, which checks input and output.
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 from scipy import ndimage
 
-from .errors import InvalidCloudError, OctregError
+from .errors import ConfigurationError, InvalidCloudError, NeedleNotFoundError
 from .needle_layers import LAYER_RULES, block_counts, flat_layer_mask, shadow_caster_mask
-from .validation import as_voxel_size
+from .validation import as_choice, as_count, as_positive, as_real, as_voxel_size
 
 _CONNECTIVITY = np.ones((3, 3, 3), dtype=bool)
-
-
-class NeedleNotFoundError(OctregError):
-    """No needle with a tip inside the volume was found."""
 
 
 @dataclass(frozen=True)
@@ -99,7 +94,7 @@ def locate_tip(volume, voxel_size, detector: TipDetector) -> TipDetection:
     """Run ``detector`` on a checked volume and check its answer (a finite tip in the volume)."""
     vol, size = check_volume(volume), as_voxel_size(voxel_size)
     if not isinstance(detector, TipDetector):
-        raise InvalidCloudError(
+        raise ConfigurationError(
             f"locate_tip: expected a TipDetector (with detect(volume, voxel_size)), got "
             f"{type(detector).__name__}")
     found = detector.detect(vol, size)
@@ -138,26 +133,22 @@ class ThresholdTipDetector:
     coarse_fill: float = 0.125
 
     def __post_init__(self):
-        _check_positive(self, "layer_window", "layer_tolerance", "border_voxels", "coarse_fill",
-                        "shadow_band")
-        if int(self.coarse_factor) != self.coarse_factor or not 1 <= self.coarse_factor <= 8:
-            raise InvalidCloudError(
-                f"coarse_factor: expected an integer in 1..8 (1: no coarse pass), got "
-                f"{self.coarse_factor!r}")
-        if self.layers not in LAYER_RULES:
-            raise InvalidCloudError(f"layers: expected one of {list(LAYER_RULES)}, got "
-                                    f"{self.layers!r}")
-        if self.coarse_fill > 1:
-            raise InvalidCloudError(f"coarse_fill: expected a share in (0, 1], got "
-                                    f"{self.coarse_fill!r}")
-        if not np.isfinite(self.threshold):
-            raise InvalidCloudError(f"threshold: expected a finite number, got {self.threshold!r}")
-        if int(self.min_voxels) != self.min_voxels or self.min_voxels < 4:
-            raise InvalidCloudError(
-                f"min_voxels: expected an integer >= 4, got {self.min_voxels!r}")
-        if not self.min_elongation > 1.0:
-            raise InvalidCloudError(
+        """ConfigurationError for any setting of the wrong type or out of range."""
+        as_real(self.threshold, "threshold", "a finite intensity")
+        for name in ("layer_window", "layer_tolerance", "border_voxels", "shadow_band"):
+            as_positive(getattr(self, name), name)
+        as_count(self.min_voxels, "min_voxels", 4)
+        if not as_real(self.min_elongation, "min_elongation") > 1.0:
+            raise ConfigurationError(
                 f"min_elongation: expected > 1, got {self.min_elongation!r}")
+        if not isinstance(self.remove_layers, (bool, np.bool_)):
+            raise ConfigurationError(
+                f"remove_layers: expected True or False, got {self.remove_layers!r}")
+        as_choice(self.layers, "layers", LAYER_RULES)
+        as_count(self.coarse_factor, "coarse_factor (1: no coarse pass)", 1, 8)
+        if not as_positive(self.coarse_fill, "coarse_fill", "a share in (0, 1]") <= 1:
+            raise ConfigurationError(f"coarse_fill: expected a share in (0, 1], got "
+                                     f"{self.coarse_fill!r}")
 
     def detect(self, volume, voxel_size) -> TipDetection:
         """Find the needle tip in a (U, V, W) volume; raises NeedleNotFoundError."""
@@ -204,7 +195,7 @@ class ThresholdTipDetector:
         coarse = block_counts(bright, f) >= self.coarse_fill * f ** 3
         try:
             best, _, _ = self._search(coarse, size * f, max(4, self.min_voxels // f ** 2))
-        except InvalidCloudError:                  # layer window too small for the blocks
+        except ConfigurationError:                 # layer window too small for the blocks
             return None
         if best is None:
             return None
@@ -304,11 +295,3 @@ def check_volume(volume) -> np.ndarray:
     if np.issubdtype(vol.dtype, np.floating) and not np.isfinite(vol).all():
         raise InvalidCloudError("volume: expected finite intensities, got NaN/inf")
     return vol
-
-
-def _check_positive(obj, *names: str) -> None:
-    for name in names:
-        value = getattr(obj, name)
-        if not (isinstance(value, numbers.Real) and not isinstance(value, bool)
-                and np.isfinite(value) and value > 0):
-            raise InvalidCloudError(f"{name}: expected a finite number > 0, got {value!r}")

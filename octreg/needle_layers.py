@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from .errors import InvalidCloudError
+from .errors import ConfigurationError, InvalidCloudError
 from .validation import as_voxel_size
 
 _MEDIAN_TAPS = 15              # taps per axis of the sparse median footprint (speed)
@@ -113,7 +113,7 @@ def _footprint(size: np.ndarray, window: float, shape) -> np.ndarray:
     for d, n in ((size[0], shape[0]), (size[2], shape[2])):
         half = min(int(round(window / (2 * d))), n - 1)
         if half < 2:
-            raise InvalidCloudError(
+            raise ConfigurationError(
                 f"layer_window: expected a window of >= 5 A-scans per lateral axis, got "
                 f"{2 * half + 1} ({window} m over {n} A-scans of {d} m); widen it or set "
                 f"remove_layers=False")

@@ -22,14 +22,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .alignment import initial_alignment
-from .cpd import NonrigidResult, cpd_nonrigid, transfer_displacements, voxel_downsample
+from .cpd import (CPDConfig, NonrigidResult, cpd_nonrigid, transfer_displacements,
+                  voxel_downsample)
 from .curvature import correct_curvature
-from .errors import InvalidCloudError
-from .icp import RegistrationResult, icp_point_to_plane
+from .errors import ConfigurationError, InvalidCloudError
+from .icp import ICPConfig, RegistrationResult, icp_point_to_plane
 from .landmarks import Landmarks
-from .metrics import chamfer_distance, mfme
+from .metrics import chamfer_distance, check_crop_radius, mfme
 from .sphere import Sphere, fit_sphere
-from .validation import as_points, transform_points
+from .validation import as_choice, as_points, transform_points
 
 
 @dataclass(frozen=True)
@@ -49,60 +50,14 @@ class SurfaceCloud:
             object.__setattr__(self, "fiducials", as_points(self.fiducials, "SurfaceCloud.fiducials"))
 
 
-@dataclass(frozen=True)
-class ICPConfig:
-    """ICP settings [m]. The final stage is seed 000's: 20 µm, 100 iterations, 1e-6.
-
-    coarse_distance: the schedule of ``icp_point_to_plane`` starts there and halves down to
-    max_distance. The default 80 µm (stages 80, 40, 20 µm) absorbs the few tens of µm that the
-    landmark annotations leave after the initial alignment, where a lone 20 µm stage can find
-    no correspondences on sparse iiOCT clouds. A wide start is harmful here: from 640 µm,
-    without curvature correction, ICP drags the flattened OCT cloud into a wrong minimum
-    (analytic model eye: MFME 5–7 mm against 0.1–0.5 mm). None runs the single paper stage.
-
-    normal_neighbours=10 (open3d's kNN normals on the target): on sparse iiOCT clouds (S3:
-    300 µm) 30 neighbours span 1.6 mm and smooth away the foveal pit and the ONH, the only
-    features that pin the rotation about the eye centre (sweep, model eye T1 S3 with CC: true
-    TRE 521 µm with 30, 138 µm with 10; unchanged at S1).
-
-    on_failure="keep": when ICP finds too few correspondences (e.g. a flattened cloud without
-    CC touching a sparse iiOCT cloud only near the fovea) the pipeline keeps the pose reached
-    and reports it in ``PipelineResult.icp.status``, so sweeps still measure that registration.
-    """
-
-    max_distance: float = 20e-6
-    max_iterations: int = 100
-    relative_rmse: float = 1e-6
-    relative_fitness: float = 1e-6
-    coarse_distance: float | None = 80e-6
-    max_source_points: int | None = 10000
-    on_failure: str = "keep"
-    normal_neighbours: int = 10
-
-
-@dataclass(frozen=True)
-class CPDConfig:
-    """Nonrigid CPD settings (``octreg.cpd_nonrigid``), SI. alpha [m^-2]: a float or (3,)
-    per axis (x, y, z of the target frame); seed 000's 0.0003 for coordinates in mm is 300 here.
-    beta [m]: kernel width (pycpd's default 2, in mm). spacing [m]: voxel downsampling of the
-    aligned OCT cloud (seed 000: 300 µm); neighbours: the dense transfer's k (seed 000: 4)."""
-
-    alpha: float | tuple[float, float, float] = 300.0
-    beta: float = 2e-3
-    w: float = 0.0
-    max_iterations: int = 100
-    tolerance: float = 1e-9
-    spacing: float = 300e-6
-    neighbours: int = 4
-
-
 METHODS = ("icp", "cpd")
 
 
 @dataclass(frozen=True)
 class RegistrationConfig:
     """curvature_correction: run eq. 3; method: "icp" or "cpd" for step 4; chamfer_crop:
-    None, a radius [m] or "auto"."""
+    None, a radius [m] or "auto"; icp, cpd: the settings of step 4 (library defaults in
+    ``ICPConfig``, ``CPDConfig``)."""
 
     curvature_correction: bool = True
     icp: ICPConfig = field(default_factory=ICPConfig)
@@ -111,9 +66,15 @@ class RegistrationConfig:
     cpd: CPDConfig = field(default_factory=CPDConfig)
 
     def __post_init__(self):
-        if self.method not in METHODS:
-            raise InvalidCloudError(f"method: expected one of {list(METHODS)}, got "
-                                    f"{self.method!r}")
+        as_choice(self.method, "method", METHODS)
+        if not isinstance(self.curvature_correction, (bool, np.bool_)):
+            raise ConfigurationError(f"curvature_correction: expected True or False, got "
+                                     f"{self.curvature_correction!r}")
+        for name, kind in (("icp", ICPConfig), ("cpd", CPDConfig)):
+            if not isinstance(getattr(self, name), kind):
+                raise ConfigurationError(f"{name}: expected an octreg.{kind.__name__}, got "
+                                         f"{getattr(self, name)!r}")
+        check_crop_radius(self.chamfer_crop)
 
 
 @dataclass(frozen=True)
@@ -194,8 +155,9 @@ class _Clock:
 
 def register(source: SurfaceCloud, target: SurfaceCloud,
              config: RegistrationConfig | None = None) -> PipelineResult:
-    """Register the OCT ``source`` onto the iiOCT ``target`` (seed 000, Fig. 1)."""
-    config = config or RegistrationConfig()
+    """Register the OCT ``source`` onto the iiOCT ``target`` (seed 000, Fig. 1); config None:
+    ``RegistrationConfig()``."""
+    config = _checked_inputs(source, target, config)
     clock = _Clock()
     # 1. sphere fits (eq. 2)
     sphere_src, sphere_tgt = fit_sphere(source.points), fit_sphere(target.points)
@@ -236,6 +198,20 @@ def register(source: SurfaceCloud, target: SurfaceCloud,
         aligned=aligned, registered=registered, T_init=T_init, T_target_source=T, icp=icp,
         landmarks_registered=lm, fiducials_registered=fid, mfme=error, chamfer=cd,
         timings_s=clock.times, cpd=cpd, nonrigid=nonrigid)
+
+
+def _checked_inputs(source, target, config) -> RegistrationConfig:
+    """The config to use, after checking the argument types of ``register``."""
+    for name, cloud in (("source", source), ("target", target)):
+        if not isinstance(cloud, SurfaceCloud):
+            raise InvalidCloudError(f"register {name}: expected an octreg.SurfaceCloud, got "
+                                    f"{type(cloud).__name__}")
+    if config is None:
+        return RegistrationConfig()
+    if not isinstance(config, RegistrationConfig):
+        raise ConfigurationError(f"register config: expected an octreg.RegistrationConfig or "
+                                 f"None, got {type(config).__name__}")
+    return config
 
 
 def _cpd(aligned: np.ndarray, target: np.ndarray, cfg: CPDConfig):

@@ -18,20 +18,16 @@ With parallel A-scans, as in the oct frame, the beam direction is +V: (0, 1, 0).
 
 from __future__ import annotations
 
-import numbers
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .errors import DegenerateFitError, InvalidCloudError, OctregError, TooFewPointsError
-from .validation import as_points
+from .errors import (DegenerateFitError, InvalidCloudError, TooFewPointsError,
+                     TotalInternalReflectionError)
+from .validation import as_count, as_points, as_positive
 
 OCT_BEAM = np.array([0.0, 1.0, 0.0])    # parallel A-scans of the oct frame point along +V
-
-
-class TotalInternalReflectionError(OctregError, ValueError):
-    """The beam cannot enter the lower medium: n1 sin(theta_i) > n2."""
 
 
 @dataclass(frozen=True)
@@ -56,7 +52,10 @@ def snell_angle(theta_i, n1: float, n2: float) -> np.ndarray:
     n1 sin(theta_i) > n2.
     """
     n1, n2 = _index(n1, "n1"), _index(n2, "n2")
-    theta = np.asarray(theta_i, dtype=np.float64)
+    try:
+        theta = np.asarray(theta_i, dtype=np.float64)
+    except (TypeError, ValueError):
+        theta = np.full(1, np.nan)
     if not np.isfinite(theta).all() or (np.abs(theta) > np.pi / 2).any():
         raise InvalidCloudError(
             f"snell_angle: expected finite incidence angles in [-pi/2, pi/2] rad, got {theta_i!r}")
@@ -133,8 +132,7 @@ def local_surface(surface_points, targets, beam_dir=OCT_BEAM, k: int = 16) -> Lo
     surf = as_points(surface_points, "local_surface surface_points", min_points=3)
     tgt = as_points(targets, "local_surface targets")
     b = _unit(_rows(beam_dir, 1, "beam_dir"), "beam_dir")[0]
-    if not isinstance(k, numbers.Integral) or isinstance(k, bool) or k < 3:
-        raise InvalidCloudError(f"local_surface: expected an integer k >= 3, got {k!r}")
+    k = as_count(k, "local_surface k", 3)
     if len(surf) < k:
         raise TooFewPointsError(
             f"local_surface: expected at least k = {k} surface points, got {len(surf)}")
@@ -174,10 +172,13 @@ def _across(b: np.ndarray) -> np.ndarray:
 
 def _rows(value, n: int, name: str) -> np.ndarray:
     """(3,) or (n, 3) finite array broadcast to (n, 3)."""
-    arr = np.asarray(value, dtype=np.float64)
+    expected = f"{name}: expected a finite (3,) or ({n}, 3) array"
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidCloudError(f"{expected}, got {value!r:.200}") from None
     if arr.shape not in ((3,), (n, 3)) or not np.isfinite(arr).all():
-        raise InvalidCloudError(
-            f"{name}: expected a finite (3,) or ({n}, 3) array, got shape {arr.shape}")
+        raise InvalidCloudError(f"{expected}, got shape {arr.shape}")
     return np.broadcast_to(arr, (n, 3))
 
 
@@ -189,6 +190,4 @@ def _unit(v: np.ndarray, name: str) -> np.ndarray:
 
 
 def _index(n, name: str) -> float:
-    if not isinstance(n, numbers.Real) or isinstance(n, bool) or not np.isfinite(n) or n <= 0:
-        raise InvalidCloudError(f"{name}: expected a finite refractive index > 0, got {n!r}")
-    return float(n)
+    return as_positive(n, name, "a finite refractive index > 0")

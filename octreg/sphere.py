@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import DegenerateFitError
-from .validation import as_points
+from .errors import ConfigurationError, DegenerateFitError, InvalidCloudError
+from .validation import as_count, as_points
 
 _TUKEY_C = 4.685          # biweight tuning constant (95 % Gaussian efficiency)
 _MAD_TO_SIGMA = 1.4826
@@ -58,6 +58,9 @@ def fit_sphere(points, robust: bool = True, max_iterations: int = 100) -> Sphere
     Raises DegenerateFitError for collinear, coplanar or nearly planar points.
     """
     p = as_points(points, "fit_sphere points", min_points=4)
+    if not isinstance(robust, (bool, np.bool_)):
+        raise ConfigurationError(f"robust: expected True or False, got {robust!r}")
+    max_iterations = as_count(max_iterations, "max_iterations")
     _check_spread(p)
     x = np.append(*_algebraic_fit(p))
     weights = np.ones(len(p))
@@ -72,6 +75,17 @@ def fit_sphere(points, robust: bool = True, max_iterations: int = 100) -> Sphere
         if np.abs(step).max() < _STEP_TOL:
             break
     return _summarise(p, x[:3], float(x[3]), weights, robust)
+
+
+def as_sphere(sphere, name: str) -> Sphere:
+    """``sphere`` when it is a Sphere with a finite (3,) centre and radius > 0 [m], else
+    InvalidCloudError."""
+    ok = isinstance(sphere, Sphere) and np.shape(sphere.center) == (3,) \
+        and np.isfinite(sphere.center).all() and np.isfinite(sphere.radius) and sphere.radius > 0
+    if not ok:
+        raise InvalidCloudError(f"{name}: expected an octreg.Sphere (fit_sphere) with a finite "
+                                f"centre and radius > 0, got {sphere!r}")
+    return sphere
 
 
 def _gauss_newton_step(unit: np.ndarray, res: np.ndarray, weights: np.ndarray) -> np.ndarray:

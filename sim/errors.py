@@ -1,4 +1,5 @@
-"""Exceptions raised by sim."""
+"""Exceptions raised by sim: every one is a ``SimError``, so a caller can catch sim's errors in
+one clause. Each message says what was expected and what was given (and the valid choices)."""
 
 
 class SimError(Exception):
@@ -10,3 +11,19 @@ class UnknownNameError(SimError, KeyError):
 
     def __str__(self) -> str:                     # KeyError would repr() the message
         return str(self.args[0]) if self.args else ""
+
+
+class ConfigurationError(SimError, ValueError):
+    """A setting or argument with a value sim cannot use (a spacing, a pose, a spec field)."""
+
+
+class MotionError(SimError, ValueError):
+    """A path or a motion parameter that cannot be executed."""
+
+
+class UnreachableTargetError(SimError):
+    """IK found no configuration within the joint limits that reaches the target."""
+
+
+class OctError(SimError):
+    """Bad OCT settings or a scene the OCT cannot image."""

@@ -20,13 +20,31 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from .errors import SimError
+from .errors import ConfigurationError
 from .eye_model import GROUP_RETINA
 
 # retinal reflectivity below the first surface: (depth from [m], to [m], level, decay length [m])
 RETINA_LAYERS = ((0.0, 20e-6, 1.0, np.inf), (20e-6, 200e-6, 0.6, 120e-6),
                  (200e-6, 240e-6, 0.15, np.inf), (240e-6, 270e-6, 0.7, np.inf),
                  (270e-6, 600e-6, 0.3, 150e-6))
+
+
+def _check_spec(s: IioctSpec) -> None:
+    """Raise ConfigurationError naming the first setting the fibre cannot have."""
+    checks = (("n_pixels", isinstance(s.n_pixels, (int, np.integer)) and s.n_pixels >= 1,
+               "an integer >= 1"),
+              ("pixel_size", s.pixel_size > 0, "> 0 m"), ("rate_hz", s.rate_hz > 0, "> 0 Hz"),
+              ("distance_noise", s.distance_noise >= 0, ">= 0 m"),
+              ("medium_index", s.medium_index >= 1, "a refractive index >= 1"),
+              ("assumed_index", s.assumed_index >= 1, "a refractive index >= 1"),
+              ("rolloff_distance", s.rolloff_distance > 0, "> 0 m"),
+              ("incidence_exponent", s.incidence_exponent >= 0, ">= 0"),
+              ("detection_amplitude", 0 < s.detection_amplitude <= 1, "in (0, 1]"),
+              ("noise_floor", s.noise_floor >= 0, ">= 0"),
+              ("threshold", 0 < s.threshold <= 255, "a uint8 level in (0, 255]"))
+    for name, ok, expected in checks:
+        if not ok:
+            raise ConfigurationError(f"{name}: expected {expected}, got {getattr(s, name)!r}")
 
 
 @dataclass(frozen=True)
@@ -44,6 +62,9 @@ class IioctSpec:
     detection_amplitude: float = 0.3      # relative surface amplitude that meets the threshold
     noise_floor: float = 0.01             # additive Gaussian noise, relative amplitude
     threshold: int = 128                  # segmentation threshold of the uint8 M-scan
+
+    def __post_init__(self):
+        _check_spec(self)
 
     @property
     def working_distance(self) -> float:
@@ -90,10 +111,11 @@ def cast(model: mujoco.MjModel, data: mujoco.MjData, origins: np.ndarray,
     return dist, normals, geoms
 
 
-def acquire(model: mujoco.MjModel, data: mujoco.MjData, tip_positions: np.ndarray,
-            tip_directions: np.ndarray, rng: np.random.Generator,
-            spec: IioctSpec = IioctSpec()) -> MScan:
-    """Record the M-scan of T tip poses: positions (T, 3) [m], beam directions (T, 3) (world)."""
+def record_mscan(model: mujoco.MjModel, data: mujoco.MjData, tip_positions: np.ndarray,
+                 tip_directions: np.ndarray, rng: np.random.Generator,
+                 spec: IioctSpec = IioctSpec()) -> MScan:
+    """Cast the fibre from T tip poses, positions (T, 3) [m] and beam directions (T, 3) (world
+    frame), and render their (T, n_pixels) uint8 M-scan; ``rng`` draws the noise."""
     pos, direc = _check_poses(tip_positions, tip_directions)
     optical_range = spec.working_distance * spec.assumed_index / spec.medium_index
     dist, normals, geoms = cast(model, data, pos, direc, optical_range)
@@ -146,9 +168,10 @@ def _check_poses(positions, directions) -> tuple[np.ndarray, np.ndarray]:
     pos = np.asarray(positions, dtype=float)
     direc = np.asarray(directions, dtype=float)
     if pos.ndim != 2 or pos.shape[1] != 3 or direc.shape != pos.shape:
-        raise SimError(f"iiOCT: expected positions and directions of shape (T, 3), got "
-                       f"{pos.shape} and {direc.shape}")
+        raise ConfigurationError(f"iiOCT: expected positions and directions of shape (T, 3), "
+                                 f"got {pos.shape} and {direc.shape}")
     norm = np.linalg.norm(direc, axis=1, keepdims=True)
     if not (np.isfinite(pos).all() and np.isfinite(direc).all() and (norm > 0).all()):
-        raise SimError("iiOCT: expected finite positions and non-zero finite directions")
+        raise ConfigurationError("iiOCT: expected finite positions and non-zero finite "
+                                 "directions")
     return pos, direc / norm

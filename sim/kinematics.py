@@ -24,11 +24,7 @@ import numpy as np
 import pinocchio as pin
 from dm_control import mjcf
 
-from .errors import SimError
-
-
-class UnreachableTargetError(SimError):
-    """IK found no configuration within the joint limits that reaches the target."""
+from .errors import ConfigurationError, SimError, UnknownNameError, UnreachableTargetError
 
 
 @dataclass(frozen=True)
@@ -148,14 +144,15 @@ class Kinematics:
             return np.arange(len(self.joint_names))
         unknown = [j for j in joints if j not in self.joint_names]
         if unknown:
-            raise SimError(f"IK joints: expected names from {list(self.joint_names)}, "
-                           f"got {unknown}")
+            raise UnknownNameError(f"IK joints: expected names from {list(self.joint_names)}, "
+                                   f"got {unknown}")
         return np.array([self.joint_names.index(j) for j in joints])
 
     def _config(self, q) -> np.ndarray:
         q = np.asarray(q, dtype=float)
         if q.shape != (len(self.joint_names),):
-            raise SimError(f"q: expected shape ({len(self.joint_names)},), got {q.shape}")
+            raise ConfigurationError(f"q: expected shape ({len(self.joint_names)},), got "
+                                     f"{q.shape}")
         self._q[self._qi] = q
         return self._q
 
@@ -209,12 +206,12 @@ def _frame_id(model: pin.Model, name: str) -> int:
 def _as_vector(x, what: str) -> np.ndarray:
     x = np.asarray(x, dtype=float)
     if x.shape != (3,) or not np.all(np.isfinite(x)):
-        raise SimError(f"{what}: expected a finite (3,) vector, got shape {x.shape}")
+        raise ConfigurationError(f"{what}: expected a finite (3,) vector, got shape {x.shape}")
     return x
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
     n = np.linalg.norm(v)
     if n == 0:
-        raise SimError("direction: expected a nonzero vector, got 0")
+        raise ConfigurationError("direction: expected a nonzero vector, got 0")
     return v / n

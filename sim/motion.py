@@ -1,4 +1,4 @@
-"""Tip paths executed by a robot, with the tip pose sampled at the iiOCT rate.
+"""Tip paths executed by a robot, with the tip pose sampled at the iiOCT rate (``drive``).
 
 A path is a polyline of tip waypoints (N, 3) [m] in the world frame, run at a constant speed.
 IK (pinocchio, warm-started along the path) turns tip positions into joint targets; then
@@ -23,17 +23,13 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from .errors import SimError
-from .kinematics import UnreachableTargetError
+from .errors import MotionError, SimError, UnreachableTargetError
 from .robots.base import Rig
 
 DEFAULT_SPEED = 2e-3        # [m/s] tip speed of the iiOCT scans (seed 000)
 DEFAULT_RATE = 50.0         # [Hz] iiOCT A-scan rate of GEYEDANCE (seed 000)
+MODES = ("physics", "kinematic")
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
-
-
-class MotionError(SimError, ValueError):
-    """A path or a motion parameter that cannot be executed."""
 
 
 @dataclass(frozen=True)
@@ -47,10 +43,11 @@ class TipTrack:
 
 
 @dataclass(frozen=True)
-class Acquisition:
-    """A sampled path: times (T,) [s]; positions, directions (T, 3) and joint_positions (T, n)
-    as the rig measures them (encoder readings through FK); commanded (T, 3) tip positions of
-    the path at those times; truth, the exact simulator poses; mode, "physics" | "kinematic"."""
+class DrivenPath:
+    """A path driven by a rig, sampled: times (T,) [s]; positions, directions (T, 3) and
+    joint_positions (T, n) as the rig measures them (encoder readings through FK); commanded
+    (T, 3) tip positions of the path at those times; truth, the exact simulator poses; mode,
+    "physics" | "kinematic"."""
 
     times: np.ndarray
     positions: np.ndarray
@@ -86,8 +83,7 @@ def timed_path(waypoints, speed: float = DEFAULT_SPEED) -> TimedPath:
     w = np.asarray(waypoints, dtype=float)
     if w.ndim != 2 or w.shape[1] != 3 or not np.all(np.isfinite(w)):
         raise MotionError(f"waypoints: expected a finite (N, 3) array [m], got shape {w.shape}")
-    if not (np.isfinite(speed) and speed > 0):
-        raise MotionError(f"speed: expected a positive speed [m/s], got {speed}")
+    _check_positive(speed=speed)
     keep = np.concatenate([[True], np.linalg.norm(np.diff(w, axis=0), axis=1) > 0])
     w = w[keep]
     if len(w) < 2:
@@ -97,14 +93,14 @@ def timed_path(waypoints, speed: float = DEFAULT_SPEED) -> TimedPath:
     return TimedPath(w, s / speed, float(speed))
 
 
-def acquire(rig: Rig, waypoints, rng: np.random.Generator, mode: str = "physics",
-            speed: float = DEFAULT_SPEED, rate: float = DEFAULT_RATE) -> Acquisition:
-    """Run the path with ``rig`` in ``mode`` ("physics" | "kinematic"), sampled at ``rate``
-    [Hz]; ``rng`` draws the encoder noise."""
-    if mode not in ("physics", "kinematic"):
-        raise MotionError(f"mode: expected 'physics' or 'kinematic', got {mode!r}")
-    if not (np.isfinite(rate) and rate > 0):
-        raise MotionError(f"rate: expected a positive sampling rate [Hz], got {rate}")
+def drive(rig: Rig, waypoints, rng: np.random.Generator, mode: str = "physics",
+          speed: float = DEFAULT_SPEED, rate: float = DEFAULT_RATE) -> DrivenPath:
+    """Drive the tip of ``rig`` along waypoints (N, 3) [m] (world) at ``speed`` [m/s] in
+    ``mode`` (one of MODES) and sample its pose at ``rate`` [Hz]; ``rng`` draws the encoder
+    noise."""
+    if mode not in MODES:
+        raise MotionError(f"mode: expected one of {MODES}, got {mode!r}")
+    _check_positive(rate=rate)
     path = timed_path(waypoints, speed)
     dt = rig.model.opt.timestep
     count = int(np.floor(path.duration * rate + 1e-9)) + 1       # samples up to the end
@@ -114,7 +110,7 @@ def acquire(rig: Rig, waypoints, rng: np.random.Generator, mode: str = "physics"
         q_true = solve_path(rig, path.at(times), times)
     else:
         q_true = _simulate(rig, path, times, steps)
-    return _acquisition(rig, path, times, q_true, rng, mode)
+    return _driven(rig, path, times, q_true, rng, mode)
 
 
 def solve_path(rig: Rig, positions: np.ndarray, times: np.ndarray,
@@ -190,7 +186,11 @@ def servo_to(rig: Rig, target, rng: np.random.Generator, q0=None, gain: float = 
     """Seed 001's controller in physics: q_dot = gain J+ (x_d - x) [gain 1/s] on the IK joints
     (SHER: the stages), x from the encoders, until |x_d - x| < tolerance [m]; the tip speed is
     capped at max_speed [m/s]; the servos integrate q_dot at ``control_rate`` [Hz]."""
-    x_d = np.asarray(target, dtype=float)
+    _check_positive(gain=gain, tolerance=tolerance, control_rate=control_rate,
+                    max_speed=max_speed, timeout=timeout)
+    if not settle >= 0:
+        raise MotionError(f"settle: expected a time >= 0 [s], got {settle!r}")
+    x_d = _target(target)
     cols = np.array([rig.spec.joint_names.index(j) for j in rig.spec.ik_joints])
     model, data = rig.model, mujoco.MjData(rig.model)
     q_cmd = np.array(rig.spec.home if q0 is None else q0, dtype=float)
@@ -229,13 +229,29 @@ def _settle(rig, data, rng, q_cmd, stop, settle) -> ServoResult:
                        float(np.linalg.norm(x_d - truth)), t_stop, iterations)
 
 
-def _acquisition(rig, path, times, q_true, rng, mode) -> Acquisition:
+def _driven(rig, path, times, q_true, rng, mode) -> DrivenPath:
     q_read = rig.read_encoders(q_true, rng)
     positions, directions = rig.measured_tip(q_read)
     true_pos, true_dir = rig.true_tip(mujoco.MjData(rig.model), q_true)
     truth = TipTrack(_frozen(true_pos), _frozen(true_dir), _frozen(q_true))
-    return Acquisition(_frozen(times), _frozen(positions), _frozen(directions), _frozen(q_read),
+    return DrivenPath(_frozen(times), _frozen(positions), _frozen(directions), _frozen(q_read),
                        _frozen(path.at(times)), truth, mode)
+
+
+def _check_positive(**values) -> None:
+    """Raise MotionError unless every value is a finite number > 0 (speeds, rates, gains)."""
+    for name, value in values.items():
+        if not (isinstance(value, (int, float, np.number)) and np.isfinite(value)
+                and value > 0):
+            raise MotionError(f"{name}: expected a finite value > 0, got {value!r}")
+
+
+def _target(target) -> np.ndarray:
+    x = np.asarray(target, dtype=float)
+    if x.shape != (3,) or not np.isfinite(x).all():
+        raise MotionError(f"target: expected a finite (3,) tip position [m], got shape "
+                          f"{x.shape}")
+    return x
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:

@@ -1,5 +1,5 @@
 """iiOCT acquisitions in a scene: a trajectory pattern planned onto the eye, driven by the robot
-(``sim.motion``), the fibre sampled along it (``sim.iioct``).
+(``sim.motion.drive``), the fibre recorded along it (``sim.iioct.record_mscan``).
 
 The M-scan is cast from the TRUE tip poses of the simulated robot; the poses handed on with it
 are the MEASURED ones (encoders through FK), as a real rig records them. Truth stays in the
@@ -13,8 +13,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .iioct import IioctSpec, MScan, acquire as acquire_mscan
-from .motion import Acquisition, acquire as drive
+from .iioct import IioctSpec, MScan, record_mscan
+from .motion import DrivenPath, drive
 from .scene import Scene
 from .trajectories import Pattern, plan
 
@@ -24,7 +24,7 @@ class IioctScan:
     """motion: the driven path (measured and true tip poses, T records); mscan: the recorded
     (T, px) M-scan; tips: (P, 3) planned tip positions of the pattern's samples [m]."""
 
-    motion: Acquisition
+    motion: DrivenPath
     mscan: MScan
     tips: np.ndarray
 
@@ -48,8 +48,8 @@ def scan(scene: Scene, pattern: Pattern, rng: np.random.Generator, mode: str = "
     if speed is None:
         speed = float(np.median(np.linalg.norm(np.diff(tips, axis=0), axis=1))) * rate
     motion = drive(scene.rig, tips, rng, mode=mode, speed=speed, rate=rate)
-    mscan = acquire_mscan(scene.model, scene.data, motion.truth.positions,
-                          motion.truth.directions, rng, spec)
+    mscan = record_mscan(scene.model, scene.data, motion.truth.positions,
+                         motion.truth.directions, rng, spec)
     return IioctScan(motion, mscan, tips)
 
 

@@ -15,8 +15,8 @@ import mujoco
 import numpy as np
 from dm_control import mjcf
 
-from .frames import apply as _apply, quat_wxyz as _quat
 from .eye import EyeSpec
+from .frames import apply as _apply, as_transform, quat_wxyz as _quat
 from .eye_model import EyeTruth, eye_mjcf, eye_truth
 from .robots import robot_spec
 from .robots.base import Rig, compose
@@ -55,10 +55,12 @@ def sclerotomy(spec: EyeSpec, angle: float = SCLEROTOMY_ANGLE) -> np.ndarray:
 
 def build_scene(spec: EyeSpec, robot: str, instrument: str | None = None,
                 closed_sky: bool | None = None, T_world_eye: np.ndarray | None = None) -> Scene:
-    """Compose and compile eye + robot + instrument; closed_sky defaults to robot == rcm4dof."""
-    closed_sky = (robot == "rcm4dof") if closed_sky is None else closed_sky
-    T_world_eye = _default_eye_pose() if T_world_eye is None else np.asarray(T_world_eye, float)
+    """Compose and compile eye + robot (a ``sim.robots.ROBOTS`` name) + instrument (None: the
+    robot's own); closed_sky defaults to robot == rcm4dof; T_world_eye: (4, 4) rigid."""
     rspec = robot_spec(robot)
+    closed_sky = (robot == "rcm4dof") if closed_sky is None else closed_sky
+    T_world_eye = (_default_eye_pose() if T_world_eye is None
+                   else as_transform(T_world_eye, "T_world_eye"))
     root = scene_root()
     eye_frame = root.worldbody.attach(eye_mjcf(spec, closed_sky))
     eye_frame.pos, eye_frame.quat = T_world_eye[:3, 3], _quat(T_world_eye[:3, :3])

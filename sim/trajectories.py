@@ -17,7 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import UnknownNameError
+from .errors import ConfigurationError, UnknownNameError
+from .frames import apply, as_transform
 
 SPACINGS = {"S1": 50e-6, "S2": 150e-6, "S3": 300e-6}
 TRAJECTORIES = ("T1", "T2")
@@ -52,14 +53,19 @@ def spacing_value(name: str) -> float:
 
 
 def pattern(name: str, spacing: float, onh_xy) -> Pattern:
-    """The T1 or T2 pattern at ``spacing`` [m]; onh_xy: (2,) ONH centre [m] (for T2's patch)."""
+    """The T1 or T2 pattern at ``spacing`` [m] (0 < spacing <= 2 mm, T2's smallest grid);
+    onh_xy: (2,) ONH centre [m] (for T2's patch)."""
+    if name not in TRAJECTORIES:
+        raise UnknownNameError(f"unknown trajectory {name!r}; expected one of {TRAJECTORIES}")
+    if not (np.isfinite(spacing) and 0 < spacing <= 2e-3):
+        raise ConfigurationError(f"spacing: expected in (0, 2e-3] m, got {spacing!r}")
+    onh = np.asarray(onh_xy, dtype=float)
+    if onh.shape != (2,) or not np.isfinite(onh).all():
+        raise ConfigurationError(f"onh_xy: expected a finite (2,) position [m], got {onh_xy!r}")
     if name == "T1":
         parts = [_grid(np.zeros(2), 10e-3, spacing)]
-    elif name == "T2":
-        parts = [_grid(np.zeros(2), 5e-3, spacing), _grid(np.asarray(onh_xy, float), 2e-3, spacing),
-                 _spiral(spacing)]
     else:
-        raise UnknownNameError(f"unknown trajectory {name!r}; expected one of {TRAJECTORIES}")
+        parts = [_grid(np.zeros(2), 5e-3, spacing), _grid(onh, 2e-3, spacing), _spiral(spacing)]
     return _join(name, spacing, parts)
 
 
@@ -68,7 +74,8 @@ def subsample_mask(dense: Pattern, spacing: float) -> tuple[np.ndarray, int]:
     dense spacing (the spiral keeps every k-th sample)."""
     k = int(round(spacing / dense.spacing))
     if k < 1 or abs(k * dense.spacing - spacing) > 1e-9:
-        raise ValueError(f"subsample: expected a multiple of {dense.spacing} m, got {spacing}")
+        raise ConfigurationError(f"subsample: expected a spacing that is a whole multiple of "
+                                 f"the dense {dense.spacing} m, got {spacing} m")
     return (dense.index % k == 0) & ((dense.row % k == 0) | (dense.row < 0)), k
 
 
@@ -126,15 +133,14 @@ def plan(p: Pattern, T_world_eye: np.ndarray, standoff: float = 3e-3,
          beam=None) -> tuple[np.ndarray, np.ndarray]:
     """Tip positions and unit beam directions (N, 3) in the world for a pattern.
 
-    The pattern is projected along the visual axis onto a sphere of ``nominal_radius`` about the
-    eye centre (seed 000: 10 mm), and the tip is placed ``standoff`` before that point along the
-    beam. The beam is
-    along the line RCM -> point under an RCM at ``rcm_world`` (3,), a fixed world direction
-    ``beam`` (3,) if given (a probe held upright), else radial.
+    The pattern is projected along the visual axis onto a sphere of ``nominal_radius`` [m]
+    about the eye centre (seed 000: 10 mm), and the tip is placed ``standoff`` [m] before that
+    point along the beam. The beam is along the line RCM -> point under an RCM at
+    ``rcm_world`` (3,), a fixed world direction ``beam`` (3,) if given (a probe held upright),
+    else radial. T_world_eye: (4, 4) rigid.
     """
-    depth = np.sqrt(nominal_radius ** 2 - np.sum(p.xy ** 2, axis=1))
-    target_eye = np.column_stack([p.xy, -depth])
-    target = target_eye @ T_world_eye[:3, :3].T + T_world_eye[:3, 3]
+    T_world_eye = as_transform(T_world_eye, "T_world_eye")
+    target = apply(T_world_eye, _on_sphere(p.xy, nominal_radius))
     if rcm_world is not None:
         beam = target - np.asarray(rcm_world, dtype=float)
     elif beam is not None:
@@ -143,3 +149,13 @@ def plan(p: Pattern, T_world_eye: np.ndarray, standoff: float = 3e-3,
         beam = target - T_world_eye[:3, 3]
     beam /= np.linalg.norm(beam, axis=1, keepdims=True)
     return target - standoff * beam, beam
+
+
+def _on_sphere(xy: np.ndarray, radius: float) -> np.ndarray:
+    """Eye-frame points (N, 3) [m] below lateral positions xy (N, 2) on the sphere of
+    ``radius`` [m] about the eye centre (the fovea side, z < 0)."""
+    reach = float(np.max(np.linalg.norm(xy, axis=1)))
+    if not (np.isfinite(radius) and radius > reach):
+        raise ConfigurationError(f"nominal_radius: expected > {reach} m (the pattern's reach "
+                                 f"from the fovea), got {radius!r}")
+    return np.column_stack([xy, -np.sqrt(radius ** 2 - np.sum(xy ** 2, axis=1))])

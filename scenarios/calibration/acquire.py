@@ -17,15 +17,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from octreg import NeedleNotFoundError, ThresholdTipDetector, calibration_positions, locate_tip
+from octreg import NeedleNotFoundError, calibration_positions, locate_tip
 from sim.calibration.render import CalibCScan, image_at, render_calibration
-from sim.calibration.scene import (CalibScene, CalibSceneSpec, build_calibration_scene,
-                                   encoder_tip, move_to)
+from sim.calibration.scene import CalibScene, build_calibration_scene, encoder_tip, move_to
 from sim.calibration.truth import TipTruth, tip_truth
 from sim.frames import apply as _apply
 
 from ..seeds import streams
-from .schema import CalibrationScenario
+from .specs import BandSpec, CalibrationSpecs
 
 STREAMS = ("motion", "plan", "annotate", "pick")
 STREAM_DOMAIN = 1       # calibration streams, apart from the registration runs' of one seed
@@ -51,24 +50,20 @@ class CalibRig:
     """The scene of a calibration scenario with its random streams and tip finders; home:
     (3,) world base position of the tip [m] (``retracted``)."""
 
-    def __init__(self, scn: CalibrationScenario):
-        self.scn = scn
-        s = scn.scanner
-        spec = CalibSceneSpec(scan_law=s.scan_law, scan_length=s.scan_length_mm * 1e-3)
+    def __init__(self, specs: CalibrationSpecs):
+        self.specs = specs
+        r = specs.rig
         self.scene: CalibScene = build_calibration_scene(
-            scn.target.name, spec, n_fast=s.grid[0], n_depth=s.grid[1], n_slow=s.grid[2],
-            snr_db=s.snr_db)
-        self.rng = streams(scn.seed, STREAMS, STREAM_DOMAIN)
-        self.detector = ThresholdTipDetector(threshold=scn.tips.threshold,
-                                             layers=scn.tips.layers,
-                                             layer_tolerance=scn.tips.layer_tolerance_um * 1e-6)
+            r.target, r.scene, n_fast=r.grid[0], n_depth=r.grid[1], n_slow=r.grid[2],
+            snr_db=r.snr_db)
+        self.rng = streams(specs.seed, STREAMS, STREAM_DOMAIN)
         self.voxel = self.scene.scanner.voxel_size
-        self.home = retracted(self.scene, scn)
+        self.home = retracted(self.scene, specs.band)
         self.volumes = 0
 
     def _servo(self) -> dict:
         """seed 001's controller settings of the scenario, for ``servo_to``."""
-        return {"gain": self.scn.robot.gain, "tolerance": self.scn.robot.tolerance_um * 1e-6}
+        return {"gain": self.specs.servo.gain, "tolerance": self.specs.servo.tolerance}
 
     def shoot(self, goal_world: np.ndarray, sources: tuple[str, ...]) -> Shot:
         """Servo the tip to ``goal_world`` (3,) [m], image, and find the tip by each of
@@ -81,7 +76,8 @@ class CalibRig:
             tips["manual"] = self.annotate(truth.top_displayed)
         if "automatic" in sources:
             try:
-                tips["automatic"] = locate_tip(cscan.volume, self.voxel, self.detector).tip
+                tips["automatic"] = locate_tip(cscan.volume, self.voxel,
+                                               self.specs.tips.detector).tip
             except NeedleNotFoundError:
                 tips["automatic"] = np.full(3, np.nan)
         w = int(np.clip(round(truth.top_displayed[2] / self.voxel[2]), 0,
@@ -91,7 +87,7 @@ class CalibRig:
 
     def annotate(self, shown: np.ndarray) -> np.ndarray:
         """The annotator's click: the voxel nearest to ``shown`` (3,) [m] + N(0, sigma)."""
-        sigma = self.scn.tips.manual_noise_um * 1e-6
+        sigma = self.specs.tips.sigma
         aimed = shown + self.rng["annotate"].normal(scale=sigma, size=3)
         return np.rint(aimed / self.voxel) * self.voxel
 
@@ -105,28 +101,28 @@ class CalibRig:
         return render_calibration(self.scene, self.rng["motion"])
 
 
-def working_band(scene: CalibScene, scn: CalibrationScenario) -> tuple[np.ndarray, np.ndarray]:
+def working_band(scene: CalibScene, band: BandSpec) -> tuple[np.ndarray, np.ndarray]:
     """(lower, upper) corners [m] in the oct frame of the calibration volume of seed 001:
     full U and W (less a margin), in V the band ``band_fraction`` of the depth range above
-    the target surface, ending ``clearance_um`` above it."""
-    s, c = scene.scanner, scn.calibration
-    m, surface = c.margin_um * 1e-6, s.surface_depth
-    lower = np.array([m, surface - c.band_fraction * s.depth_range, m])
-    upper = np.array([s.field[0] - m, surface - c.clearance_um * 1e-6, s.field[1] - m])
+    the target surface, ending ``clearance`` above it."""
+    s, m = scene.scanner, band.margin
+    surface = s.surface_depth
+    lower = np.array([m, surface - band.band_fraction * s.depth_range, m])
+    upper = np.array([s.field[0] - m, surface - band.clearance, s.field[1] - m])
     return lower, upper
 
 
-def calibration_goals(scene: CalibScene, scn: CalibrationScenario,
+def calibration_goals(scene: CalibScene, band: BandSpec,
                       rng: np.random.Generator) -> np.ndarray:
     """(n_points, 3) world goals [m]: points in general position in the working band."""
-    lower, upper = working_band(scene, scn)
-    p = calibration_positions(scn.calibration.n_points, lower, upper, rng)
+    lower, upper = working_band(scene, band)
+    p = calibration_positions(band.n_points, lower, upper, rng)
     return _apply(scene.T_world_oct, p)
 
 
-def retracted(scene: CalibScene, scn: CalibrationScenario) -> np.ndarray:
+def retracted(scene: CalibScene, band: BandSpec) -> np.ndarray:
     """(3,) world base position: the tip RETRACT before the U = 0 face, at the top of the
     working band and mid W, so the needle (it points toward +U) is out of the volume."""
-    lower, _ = working_band(scene, scn)
+    lower, _ = working_band(scene, band)
     p = np.array([-RETRACT, lower[1], 0.5 * scene.scanner.field[1]])
     return scene.T_world_oct[:3, :3] @ p + scene.T_world_oct[:3, 3]

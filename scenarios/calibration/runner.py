@@ -32,6 +32,7 @@ from sim.frames import apply as _apply
 from .acquire import CalibRig, Shot, calibration_goals
 from .evaluation import detection_errors, error_table
 from .schema import CalibrationScenario
+from .specs import CalibrationSpecs, resolve
 from .targets import Targets, pick_targets
 from ..io import versions
 from ..record import NullRecorder
@@ -67,20 +68,21 @@ class CalibOutput:
 def run_calibration(scn: CalibrationScenario, recorder=None,
                     progress: Callable[[str], None] = lambda msg: None) -> CalibOutput:
     """Simulate the whole seed-001 procedure for one scenario."""
+    specs = resolve(scn)
     recorder = recorder or NullRecorder()
     t0 = time.perf_counter()
-    rig = CalibRig(scn)
-    sources = scn.tips.sources
+    rig = CalibRig(specs)
+    sources = specs.tips.sources
     shots = []
-    for i, goal in enumerate(calibration_goals(rig.scene, scn, rig.rng["plan"])):
-        progress(f"calibration volume {i + 1}/{scn.calibration.n_points}")
+    for i, goal in enumerate(calibration_goals(rig.scene, specs.band, rig.rng["plan"])):
+        progress(f"calibration volume {i + 1}/{specs.band.n_points}")
         shots.append(rig.shoot(goal, sources))
     t_cal = time.perf_counter()
-    maps = {s: fit_map(shots, s, scn.calibration.model) for s in sources}
+    maps = {s: fit_map(shots, s, specs.band.model) for s in sources}
     rig.retract()
     planning = rig.image()
-    targets = pick_targets(rig.scene, planning, scn, rig.rng["pick"])
-    plan = _passes(scn, targets)
+    targets = pick_targets(rig.scene, planning, specs.target, rig.rng["pick"])
+    plan = _passes(specs, targets)
     goals = _pass_goals(plan, targets, planning.volume, rig)
     planning_bscan = np.ascontiguousarray(planning.volume[:, :, planning.volume.shape[2] // 2].T)
     del planning
@@ -120,7 +122,7 @@ def goals_oct(targets: Targets, surface: np.ndarray | None, rig: CalibRig,
         return goals
     planes = local_surface(surface, goals[below], OCT_BEAM, k=SURFACE_NEIGHBOURS)
     goals[below] = dewarp(goals[below], planes.points, planes.normals, OCT_BEAM, 1.0,
-                          rig.scn.refraction.n_tissue, rig.scene.scanner.n_display)
+                          rig.specs.refraction.n_tissue, rig.scene.scanner.n_display)
     return goals
 
 
@@ -131,7 +133,7 @@ def _pass_goals(plan: list[Pass], targets: Targets, volume: np.ndarray,
     dewarps targets below it."""
     settings = {p.dewarp for p in plan}
     used = True in settings and targets.below_surface.any()
-    surface = _surface(volume, rig.voxel, rig.scn) if used else None
+    surface = _surface(volume, rig.voxel, rig.specs.tips.threshold) if used else None
     return {on: goals_oct(targets, surface, rig, on) for on in settings}
 
 
@@ -147,10 +149,10 @@ def _reach(rig: CalibRig, p: Pass, world: np.ndarray,
     return replace(p, shots=tuple(shots))
 
 
-def _surface(volume: np.ndarray, voxel: np.ndarray, scn: CalibrationScenario) -> np.ndarray:
+def _surface(volume: np.ndarray, voxel: np.ndarray, threshold: int) -> np.ndarray:
     """Segmented retina surface (K, 3) [m] of the planning volume: the first bright voxel of
     every A-scan, less those more than 5 voxels off the median depth (speckle in the air)."""
-    pts = cscan_surface(volume, voxel, scn.tips.threshold)
+    pts = cscan_surface(volume, voxel, threshold)
     depth = pts[:, 1]
     return pts[np.abs(depth - np.median(depth)) <= 5 * voxel[1] + _spread(depth)]
 
@@ -160,13 +162,13 @@ def _spread(depth: np.ndarray) -> float:
     return 3.0 * 1.4826 * float(np.median(np.abs(depth - np.median(depth))))
 
 
-def _passes(scn: CalibrationScenario, targets: Targets) -> list[Pass]:
+def _passes(specs: CalibrationSpecs, targets: Targets) -> list[Pass]:
     """Every targeting pass, shots not yet taken: one per tip source, and with dewarping on
     and targets below the surface, the first source's without it."""
-    dewarp_on = scn.refraction.dewarp
-    out = [Pass(s, s, dewarp_on) for s in scn.tips.sources]
+    dewarp_on, sources = specs.refraction.dewarp, specs.tips.sources
+    out = [Pass(s, s, dewarp_on) for s in sources]
     if dewarp_on and targets.below_surface.any():
-        source = scn.tips.sources[0]
+        source = sources[0]
         out.append(Pass(f"{source}_no_dewarp", source, False))
     return out
 

@@ -16,7 +16,7 @@ from sim.calibration.render import CalibCScan
 from sim.calibration.scene import CalibScene
 from sim.calibration.truth import board_truth
 
-from .schema import CalibrationScenario
+from .specs import TargetSpec
 from ..errors import ScenarioError
 
 
@@ -31,43 +31,41 @@ class Targets:
     below_surface: np.ndarray
 
 
-def pick_targets(scene: CalibScene, cscan: CalibCScan, scn: CalibrationScenario,
+def pick_targets(scene: CalibScene, cscan: CalibCScan, spec: TargetSpec,
                  rng: np.random.Generator) -> Targets:
-    """``scn.target.n_targets`` targets in the planning volume ``cscan`` (needle retracted)."""
+    """``spec.n_targets`` targets in the planning volume ``cscan`` (needle retracted)."""
     if scene.target == "board":
-        return _board(scene, cscan, scn, rng)
-    return _retina(scene, cscan, scn, rng)
+        return _board(scene, cscan, spec, rng)
+    return _retina(scene, cscan, spec, rng)
 
 
-def _board(scene, cscan, scn, rng) -> Targets:
-    """Displayed hole centres at least ``margin_um`` inside the field, ``above_hole_um``
+def _board(scene, cscan, spec: TargetSpec, rng) -> Targets:
+    """Displayed hole centres at least ``margin`` inside the field, ``above_hole``
     above the board in the image, rounded to voxels; holes drawn without replacement."""
     shown = board_truth(scene, cscan).displayed
     size = cscan.voxel_size
     extent = np.array(cscan.volume.shape) * size
-    m = scn.target.margin_um * 1e-6
+    m = spec.margin
     inside = np.flatnonzero(np.all((shown[:, [0, 2]] >= m)
                                    & (shown[:, [0, 2]] <= extent[[0, 2]] - m), axis=1))
-    if len(inside) < scn.target.n_targets:
+    if len(inside) < spec.n_targets:
         raise ScenarioError(f"target.n_targets: expected at most {len(inside)} board holes "
-                         f"{scn.target.margin_um} µm inside the field, got "
-                         f"{scn.target.n_targets}")
-    picked = shown[rng.choice(inside, scn.target.n_targets, replace=False)]
-    picked[:, 1] -= scn.target.above_hole_um * 1e-6
+                            f"{spec.margin * 1e6:g} µm inside the field, got {spec.n_targets}")
+    picked = shown[rng.choice(inside, spec.n_targets, replace=False)]
+    picked[:, 1] -= spec.above_hole
     image = np.rint(picked / size) * size
     return Targets(image, cscan.truth.image_to_world(image), np.zeros(len(image), bool))
 
 
-def _retina(scene, cscan, scn, rng) -> Targets:
-    """Uniform U, W at least ``margin_um`` inside the field; V at ``subretinal_fraction`` of
+def _retina(scene, cscan, spec: TargetSpec, rng) -> Targets:
+    """Uniform U, W at least ``margin`` inside the field; V at ``subretinal_fraction`` of
     the way from the ILM to the RPE as they are displayed there, rounded to voxels."""
     size = cscan.voxel_size
     U, _, W = cscan.volume.shape
-    m = scn.target.margin_um * 1e-6
-    k = scn.target.n_targets
+    m, k = spec.margin, spec.n_targets
     u = np.rint(rng.uniform(m / size[0], U - 1 - m / size[0], k)).astype(int)
     w = np.rint(rng.uniform(m / size[2], W - 1 - m / size[2], k)).astype(int)
     ilm, rpe = cscan.truth.surface_v[u, w], cscan.tissue.surface_v[u, w]
-    v = np.rint(ilm + scn.target.subretinal_fraction * (rpe - ilm))
+    v = np.rint(ilm + spec.subretinal_fraction * (rpe - ilm))
     image = np.column_stack([u, v, w]) * size
     return Targets(image, cscan.tissue.image_to_world(image), np.ones(k, bool))

@@ -1,13 +1,12 @@
-"""One registration run: scenario -> simulated acquisitions -> annotations -> octreg.register
--> figures (paper-style and, from the simulator's truth, exact).
+"""One registration run: scenario -> resolved specs -> simulated acquisitions -> annotations ->
+octreg.register -> figures (paper-style and, from the simulator's truth, exact).
 
 The pipeline gets what a rig would have: the segmented OCT surface, the iiOCT cloud from
-measured tip poses and M-scan distances, and landmarks and fiducials picked in each cloud by a
-simulated annotator (the cloud point nearest to the true point plus Gaussian annotation noise,
-as seed 000 picks them among measured points). The iiOCT side of MFME and CD comes from the
+measured tip poses and M-scan distances, and landmarks and fiducials picked in each cloud by
+the simulated annotator (``annotator``). The iiOCT side of MFME and CD comes from the
 evaluation reference (``evaluation.reference``): by default the dense T1 S1 grid scan that seed
-000 derives every trajectory from, a measured cloud like the others. Truth enters only the
-true TRE.
+000 derives every trajectory from, a measured cloud like the others. Truth enters only through
+``annotator`` and ``evaluation``.
 """
 
 from __future__ import annotations
@@ -18,18 +17,18 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from octreg import (CPDConfig, ICPConfig, Landmarks, PipelineResult, RegistrationConfig,
-                    SurfaceCloud, chamfer_distance, fit_sphere, nearest_distances,
-                    overlap_radius, register, to_zup)
+from octreg import (PipelineResult, chamfer_distance, fit_sphere, nearest_distances,
+                    overlap_radius, register)
 
-from sim.eye_model import retina_mesh
-
-from ..seeds import streams
-from .acquire import Acquirer, IioctCloud, OctCloud
-from .evaluation import true_fiducial_tre
 from ..io import versions
 from ..record import NullRecorder
+from ..seeds import streams
+from .acquire import Acquirer, IioctCloud
+from .annotator import annotate
+from .evaluation import truth_figures
+from .recording import record_run
 from .schema import Scenario
+from .specs import resolve
 
 LEFT_BEHIND = 100e-6     # [m] a registered OCT point this far from every iiOCT point
 
@@ -53,64 +52,37 @@ class RunOutput:
 
 def run(scn: Scenario, acquirer: Acquirer | None = None, recorder=None) -> RunOutput:
     """Simulate and register one scenario."""
+    specs = resolve(scn)
     acquirer = acquirer or Acquirer()
     recorder = recorder or NullRecorder()
     t0 = time.perf_counter()
-    oct_cloud = acquirer.oct(scn)
-    target_cloud, acquisition_s = acquirer.iioct(scn)
-    reference = (acquirer.dense_grid(scn) if scn.evaluation.reference == "dense_grid"
+    oct_cloud = acquirer.oct(specs)
+    target_cloud, acquisition_s = acquirer.iioct(specs)
+    reference = (acquirer.dense_grid(specs) if specs.evaluation.reference == "dense_grid"
                  else target_cloud)
     sim_s = time.perf_counter() - t0
-    rngs = streams(scn.seed)
-    source, target = _annotate(scn, oct_cloud, target_cloud, reference, acquirer, rngs)
-    res = register(source, target, pipeline_config(scn))
+    scene = acquirer.scene(specs)
+    source, target = annotate(specs.annotator, scene.truth, oct_cloud, target_cloud, reference,
+                              streams(specs.seed))
+    res = register(source, target, specs.pipeline)
     t0 = time.perf_counter()
     distances, in_crop, crop_radius = _distances(res, target.landmarks.fovea, reference.points)
-    evaluation = _reference_figures(scn, res, target.landmarks.fovea, reference, crop_radius)
+    evaluation = _reference_figures(specs, res, target.landmarks.fovea, reference, crop_radius)
     evaluation |= _shape_figures(res, distances, in_crop)
-    figures = _figures(scn, res, oct_cloud, target_cloud, acquirer, acquisition_s, sim_s)
+    evaluation |= truth_figures(res, scene.truth, oct_cloud.cscan)
+    figures = _figures(scn, res, oct_cloud, target_cloud, acquisition_s, sim_s)
     figures["timings_s"]["evaluation"] = time.perf_counter() - t0
     figures |= evaluation
     out = RunOutput(figures, distances, in_crop, res, target.points, reference.points,
                     target.landmarks.fovea[:2].copy())
-    _record(recorder, acquirer, scn, oct_cloud, target_cloud, reference, out)
+    record_run(recorder, scene, scn.name, oct_cloud, target_cloud, reference, out)
     return out
 
 
-def pipeline_config(scn: Scenario) -> RegistrationConfig:
-    """The octreg configuration of a scenario, in SI."""
-    icp, cpd = scn.pipeline.icp, scn.pipeline.cpd
-    coarse = None if icp.coarse_distance_um is None else icp.coarse_distance_um * 1e-6
-    alpha = cpd.alpha_per_um2           # µm^-2 -> m^-2: alpha sigma^2 is dimensionless
-    alpha = alpha * 1e12 if isinstance(alpha, float) else tuple(a * 1e12 for a in alpha)
-    return RegistrationConfig(
-        curvature_correction=scn.pipeline.curvature_correction, method=scn.pipeline.method,
-        icp=ICPConfig(max_distance=icp.max_distance_um * 1e-6, max_iterations=icp.max_iterations,
-                      relative_rmse=icp.relative_rmse, coarse_distance=coarse),
-        cpd=CPDConfig(alpha=alpha, beta=cpd.beta_um * 1e-6, w=cpd.w,
-                      spacing=cpd.spacing_um * 1e-6, max_iterations=cpd.max_iterations))
-
-
-def _annotate(scn, oct_cloud: OctCloud, target: IioctCloud, reference: IioctCloud, acquirer,
-              rngs):
-    """Landmarks and fiducials picked by the simulated annotator: in the OCT cloud; on the
-    iiOCT side the landmarks in the run's cloud (they drive the registration) and the
-    fiducials in the evaluation reference (they only evaluate it)."""
-    truth = acquirer.scene(scn).truth
-    sigma = scn.oct.annotation_noise_um * 1e-6
-    world = np.vstack([truth.fovea, truth.onh, truth.fiducials])
-    in_oct = to_zup(oct_cloud.cscan.truth.world_to_image(world))
-    picks_oct = _pick(oct_cloud.points, in_oct, sigma, rngs["annotate_oct"])
-    landmarks = _pick(target.points, world[:2], sigma, rngs["annotate_iioct"])
-    fiducials = _pick(reference.points, world[2:], sigma, rngs["annotate_iioct"])
-    return (SurfaceCloud(oct_cloud.points, Landmarks(*picks_oct[:2]), picks_oct[2:]),
-            SurfaceCloud(target.points, Landmarks(*landmarks), fiducials))
-
-
-def _pick(cloud: np.ndarray, true_points: np.ndarray, sigma: float, rng) -> np.ndarray:
-    """The cloud points nearest to true points displaced by N(0, sigma) (K, 3)."""
-    aimed = true_points + rng.normal(scale=sigma, size=true_points.shape)
-    return cloud[cKDTree(cloud).query(aimed)[1]]
+def status(figures: dict) -> str:
+    """"ok", or what went wrong that still left a registration to measure."""
+    icp = figures["icp"]["status"]
+    return "ok" if icp == "ok" else f"ICP stopped early, pose kept: {icp}"
 
 
 def _distances(res: PipelineResult, fovea: np.ndarray, reference: np.ndarray):
@@ -123,32 +95,27 @@ def _distances(res: PipelineResult, fovea: np.ndarray, reference: np.ndarray):
     return nearest_distances(res.registered, reference), in_crop, radius
 
 
-def _reference_figures(scn, res: PipelineResult, fovea: np.ndarray, reference: IioctCloud,
+def _reference_figures(specs, res: PipelineResult, fovea: np.ndarray, reference: IioctCloud,
                        crop_radius: float) -> dict:
     """cd_um: eq. 8 against the evaluation reference in its crop (the pipeline's own figure,
     against the run's cloud, is cd_um_trajectory); the reference and the crop radius."""
-    own = scn.evaluation.reference == "trajectory"
+    own = specs.evaluation.reference == "trajectory"
     crop = crop_radius if crop_radius > 0 else "auto"        # "auto" explains an empty overlap
     cd = res.chamfer if own else chamfer_distance(res.registered, reference.points, crop,
                                                    axis_xy=fovea[:2])
     return {"cd_um": cd * 1e6, "cd_um_trajectory": res.chamfer * 1e6,
-            "evaluation_reference": scn.evaluation.reference,
+            "evaluation_reference": specs.evaluation.reference,
             "n_reference_points": int(len(reference.points)),
             "crop_radius_mm": crop_radius * 1e3}
 
 
-def _figures(scn, res, oct_cloud, target, acquirer, acquisition_s, sim_s) -> dict:
-    truth = acquirer.scene(scn).truth
-    fid_oct = to_zup(oct_cloud.cscan.truth.world_to_image(truth.fiducials))
-    tre = true_fiducial_tre(res, fid_oct, truth.fiducials)
+def _figures(scn, res, oct_cloud, target, acquisition_s, sim_s) -> dict:
     return {
         "scenario": scn.model_dump(mode="json"),
         "radius_iioct_mm": res.sphere_target.radius * 1e3,
         "radius_oct_before_cc_mm": res.sphere_source.radius * 1e3,
         "radius_oct_after_cc_mm": res.sphere_corrected.radius * 1e3,
-        "radius_true_mm": truth.radius * 1e3,
         "mfme_um": res.mfme * 1e6,
-        "tre_um": float(tre.mean() * 1e6),
         "n_iioct_points": int(len(target.points)),
         "n_iioct_dropouts": int((~target.valid).sum()),
         "n_oct_points": int(len(oct_cloud.points)),
@@ -197,32 +164,3 @@ def _cpd_figures(res: PipelineResult) -> dict | None:
             "sigma_um": float(np.sqrt(res.cpd.sigma2)) * 1e6, "n_nodes": int(len(nodes)),
             "max_displacement_um": float(np.linalg.norm(d, axis=1).max()) * 1e6,
             "jump_um_p99": float(np.percentile(jump, 99)) * 1e6}
-
-
-def _record(rec, acquirer, scn, oct_cloud, target, reference, out: RunOutput) -> None:
-    """Scene, tip path, clouds per stage, fiducials, distance colouring, a B-scan, figures."""
-    if not rec.enabled:
-        return
-    res, distances, fig = out.result, out.distances, out.figures
-    scene = acquirer.scene(scn)
-    mesh = retina_mesh(scene.eye)
-    T = scene.T_world_eye
-    rec.mesh("/eye/retina", np.asarray(mesh.vertices) @ T[:3, :3].T + T[:3, 3], mesh.faces)
-    rec.path("/robot/tip_path", target.scan.motion.positions)
-    rec.points("/clouds/iioct", target.points, color=(80, 200, 255))
-    if reference is not target:
-        rec.points("/clouds/iioct_reference", reference.points, color=(150, 150, 255),
-                   radius=10e-6)
-    for stage in ("raw", "corrected", "aligned", "registered"):
-        rec.points(f"/clouds/oct_{stage}", getattr(res, stage), color=(255, 180, 60))
-    rec.points("/clouds/oct_by_distance", res.registered, values=distances)
-    rec.points("/fiducials/true", scene.truth.fiducials, color=(255, 60, 200), radius=60e-6)
-    rec.points("/fiducials/registered", res.fiducials_registered, color=(60, 255, 120),
-               radius=60e-6)
-    volume = oct_cloud.cscan.volume
-    rec.image("/oct/bscan", volume[:, :, volume.shape[2] // 2].T)
-    for key in ("cd_um", "mfme_um", "radius_oct_after_cc_mm"):
-        rec.scalar(f"/metrics/{key}", fig[key])
-    rec.text("/summary", f"# {scn.name}\nCC: {scn.pipeline.curvature_correction}; "
-                         f"CD {fig['cd_um']:.1f} µm; MFME {fig['mfme_um']:.1f} µm "
-                         f"(against the {fig['evaluation_reference']} reference)")

@@ -1,8 +1,6 @@
-"""Scenario files: a strict pydantic schema (unknown keys are errors), units in the key names,
-converted to SI once by ``Scenario.si()``.
-
-A scenario file is TOML; ``load(path)`` returns a validated ``Scenario`` or raises
-``ScenarioError`` listing every problem, one line per bad field.
+"""Registration scenario files (seed 000): a strict pydantic schema (unknown keys are errors),
+units in the key names, converted to SI once by ``scenarios.registration.specs.resolve``.
+The field defaults here are the scenario's defaults; ``scenarios.schema.load`` reads a file.
 """
 
 from __future__ import annotations
@@ -22,7 +20,6 @@ class EyeSection(Strict):
 class RobotSection(Strict):
     name: Literal["sher", "rcm4dof"]
     mode: Literal["kinematic", "physics"] = "kinematic"
-    encoder_noise_um: float = Field(1.0, ge=0.0)
 
 
 class TrajectorySection(Strict):
@@ -41,23 +38,26 @@ class IioctSection(Strict):
 class OctSection(Strict):
     grid: tuple[int, int] = (512, 128)
     annotation_noise_um: float = Field(10.0, ge=0.0)
-    pose_offset_mm: float = Field(2.0, ge=0.0)
 
 
 class IcpSection(Strict):
     max_distance_um: float = Field(20.0, gt=0.0)
     max_iterations: int = Field(100, ge=1)
     relative_rmse: float = Field(1e-6, gt=0.0)
+    # the schedule starts here and halves to max_distance (docs/notes.md#icp-coarse-schedule)
     coarse_distance_um: float | None = Field(80.0, gt=0.0)
+    # target normals from this many neighbours: 10 keep the pit and the ONH on sparse clouds
+    # (docs/notes.md#normals-on-sparse-clouds)
+    normal_neighbours: int = Field(10, ge=3)
+    max_source_points: int = Field(10000, ge=10)
+    # too few correspondences: keep the pose reached (and say so) or fail the run
+    on_failure: Literal["keep", "raise"] = "keep"
 
 
 class CpdSection(Strict):
-    """Seed 000's CPD. It gives alpha without a unit and no beta; pycpd's defaults with the
-    clouds in µm reproduce all three findings of its Fig. 8 (alpha = 2 leaves the curvature,
-    0.0003 is best, 0.00005 leaves uncorrected points), with the clouds in mm alpha = 2
-    already bends the cloud fully. So alpha is per µm² (0.0003 µm^-2 = 3e8 m^-2) and beta 2 µm:
-    at the 300 µm node spacing the kernel is the identity and alpha alone holds each node back.
-    A list [x, y, z] weights each axis (the lateral-penalised variant)."""
+    """Seed 000's CPD, alpha read per µm² and beta 2 µm (the reading under which all three
+    findings of its Fig. 8 appear, docs/notes.md#cpd-units). A list [x, y, z] weights each
+    axis (the lateral-penalised variant)."""
 
     alpha_per_um2: float | tuple[float, float, float] = 0.0003
     beta_um: float = Field(2.0, gt=0.0)

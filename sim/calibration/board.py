@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from ..errors import SimError
+from ..errors import ConfigurationError
 
 HOLE_RADIUS = 117e-6          # [m] seed 001, III-A: "hole radius of around 117 um"
 HOLE_PITCH = 605e-6           # [m] seed 001, III-A: "around 605 um" between hole centres
@@ -34,15 +34,17 @@ class TargetBoardSpec:
     segments: int = 64
 
     def __post_init__(self):
-        if not 0 < self.hole_radius < 0.5 * self.pitch:
-            raise SimError(f"hole_radius: expected in (0, pitch / 2 = {0.5 * self.pitch}) m, "
-                           f"got {self.hole_radius!r}")
-        if not self.thickness > 0:
-            raise SimError(f"thickness: expected > 0 m, got {self.thickness!r}")
-        if len(self.holes) != 2 or min(self.holes) < 1:
-            raise SimError(f"holes: expected (nx >= 1, ny >= 1), got {self.holes!r}")
-        if self.segments < 8 or self.segments % 8:
-            raise SimError(f"segments: expected a multiple of 8, got {self.segments!r}")
+        half = 0.5 * self.pitch
+        checks = (("hole_radius", 0 < self.hole_radius < half, f"in (0, pitch / 2 = {half}) m"),
+                  ("thickness", self.thickness > 0, "> 0 m"),
+                  ("holes", len(self.holes) == 2 and min(self.holes) >= 1,
+                   "(nx >= 1, ny >= 1)"),
+                  ("segments", self.segments >= 8 and self.segments % 8 == 0,
+                   "a multiple of 8"))
+        for name, ok, expected in checks:
+            if not ok:
+                raise ConfigurationError(f"{name}: expected {expected}, got "
+                                         f"{getattr(self, name)!r}")
 
     @property
     def size(self) -> np.ndarray:

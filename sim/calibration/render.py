@@ -1,10 +1,10 @@
-"""OCT volumes of a calibration scene (``sim.calib_scene``): the needle, the board or the
-open-sky retina, with Snell refraction at the ILM.
+"""OCT volumes of a calibration scene (``sim.calibration.scene``): the needle, the board or the
+open-sky retina, with Snell refraction at the ILM; ``image_at`` moves the needle there first.
 
 Each beam of the scanner is cast in air against ``VISIBLE_GROUPS`` (for the retina: its ILM
 and the other groups); its first surface sets the A-scan as in ``sim.oct``: metal (needle,
 board: a bright top, a shadow below) or tissue (the ILM: the retinal layers of
-``sim.oct_volume`` with depth = OPL / n_tissue). A needle above the retina therefore shadows
+``sim.oct.volume`` with depth = OPL / n_tissue). A needle above the retina therefore shadows
 it. At the retina every beam is also refracted at the ILM (air n = 1 into n_tissue, smooth
 mesh normals) and cast on to the needle or the RPE: where the needle lies
 below the ILM its bright top is drawn at OPL = OPL(ILM) + n_tissue * distance and shadows the
@@ -12,7 +12,7 @@ layers under it - the tip below the ILM is displayed deeper than it is (seed 001
 
 Two truths come with a retina volume: ``truth`` (the beams in air, to the first surface) maps
 points above the ILM, ``tissue`` (the refracted beams from the ILM, to the needle or the RPE)
-maps points below it; ``sim.calib_truth.displayed`` picks the right one.
+maps points below it; ``sim.calibration.truth.displayed`` picks the right one.
 """
 
 from __future__ import annotations
@@ -22,15 +22,15 @@ from functools import lru_cache
 
 import numpy as np
 
+from ..errors import OctError
 from ..motion import ServoResult
-from .scene import (GROUP_FIXTURES, GROUP_INSTRUMENTS, VISIBLE_GROUPS, CalibScene,
-                    move_to)
-from ..oct.cscan import CScan
 from ..oct.cast import embree_caster
-from ..oct.spec import OctError, ScannerSpec
+from ..oct.cscan import CScan
+from ..oct.spec import ScannerSpec
 from ..oct.trace import refract
 from ..oct.truth import OctTruth
 from ..oct.volume import KIND_METAL, KIND_TISSUE, N_RETINA, fill
+from .scene import GROUP_FIXTURES, GROUP_INSTRUMENTS, VISIBLE_GROUPS, CalibScene, move_to
 
 OCCLUDERS = (GROUP_INSTRUMENTS, GROUP_FIXTURES)      # what can hide the retina from the OCT
 

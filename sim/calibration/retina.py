@@ -4,7 +4,7 @@ above, tissue of index n = 1.33 below its top surface (the ILM), the RPE about 2
 Patch frame: origin at the ILM's lowest point, +z toward the OCT. The ILM is flat (default) or
 the inside of an eye cup of radius ``radius`` (centre at +radius on z); the RPE is the parallel
 surface ``RPE_DEPTH`` below it. Both are meshes built in memory; the OCT refracts at the ILM
-(Snell) and its volume draws the retinal layers of ``sim.oct_volume`` below the ILM, where the
+(Snell) and its volume draws the retinal layers of ``sim.oct.volume`` below the ILM, where the
 RPE band starts at the same ``RPE_DEPTH``.
 """
 
@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from ..errors import SimError
+from ..errors import ConfigurationError
 from ..eye_model import grid_mesh
 from ..oct.volume import TISSUE_LAYERS
 
@@ -35,13 +35,14 @@ class RetinaPatchSpec:
     spacing: float = 50e-6
 
     def __post_init__(self):
-        if not self.n_tissue >= 1.0:
-            raise SimError(f"n_tissue: expected a refractive index >= 1, got {self.n_tissue!r}")
-        if not self.radius > 2 * self.half_extent:
-            raise SimError(f"radius: expected > 2 half_extent = {2 * self.half_extent} m (or "
-                           f"inf for a flat patch), got {self.radius!r}")
-        if not 0 < self.spacing < self.half_extent:
-            raise SimError(f"spacing: expected in (0, half_extent) m, got {self.spacing!r}")
+        checks = (("n_tissue", self.n_tissue >= 1.0, "a refractive index >= 1"),
+                  ("radius", self.radius > 2 * self.half_extent,
+                   f"> 2 half_extent = {2 * self.half_extent} m (or inf for a flat patch)"),
+                  ("spacing", 0 < self.spacing < self.half_extent, "in (0, half_extent) m"))
+        for name, ok, expected in checks:
+            if not ok:
+                raise ConfigurationError(f"{name}: expected {expected}, got "
+                                         f"{getattr(self, name)!r}")
 
     def height(self, xy: np.ndarray, depth: float = 0.0) -> np.ndarray:
         """(N,) z [m] of the surface ``depth`` [m] below the ILM (0: the ILM) at patch-frame

@@ -2,9 +2,12 @@
 microscope-integrated OCT looking down, and a target under it (the aluminium board or an
 open-sky retina patch). Numbers: assets/fixtures/target_board/README.md.
 
-    scene = build_calibration_scene("board")
+    scene = build_calibration_scene("board")                    # this module
     cscan, servo = image_at(scene, scene.volume_center, rng)    # sim.calibration.render
-    tip = tip_truth(scene, cscan)                                # evaluation only
+    tip = tip_truth(scene, cscan)                # sim.calibration.truth, evaluation only
+
+This module builds and moves the scene and renders nothing: ``sim.calibration.render``
+imports from here (the geom groups, ``move_to``), never the reverse.
 
 Layout (world frame, +z up): the target's top surface is centred at ``TARGET_CENTER``; the
 scanner pivot sits ``scan_length`` above it, beams down, U = +x, W = +y, V = -z; the window top
@@ -29,16 +32,16 @@ import mujoco
 import numpy as np
 from dm_control import mjcf
 
-from ..frames import apply as _apply, quat_wxyz as _quat
-from .board import TargetBoardSpec, board_mesh, hole_centres
-from .retina import RPE_DEPTH, RetinaPatchSpec, patch_mesh
-from ..errors import UnknownNameError
+from ..errors import OctError, UnknownNameError
 from ..eye_model import GROUP_RETINA, add_mesh
+from ..frames import apply as _apply, quat_wxyz as _quat
 from ..motion import ServoResult, servo_to
-from ..oct.spec import OctError, ScannerSpec
+from ..oct.spec import ScannerSpec, check_fields
 from ..robots import sher
 from ..robots.base import Rig, compose
 from ..scene import scene_root
+from .board import TargetBoardSpec, board_mesh, hole_centres
+from .retina import RPE_DEPTH, RetinaPatchSpec, patch_mesh
 
 TARGETS = ("board", "retina")
 GROUP_INSTRUMENTS, GROUP_FIXTURES = 3, 5
@@ -188,6 +191,7 @@ def calibration_scanner(spec: CalibSceneSpec, **overrides) -> ScannerSpec:
         raise OctError(f"calibration_scanner: expected {placed} in the CalibSceneSpec "
                        f"(they place the scanner over the target), got them as scanner "
                        f"overrides")
+    check_fields(overrides, "calibration_scanner", placed=PLACED)
     T = np.eye(4)
     T[:3, 3] = TARGET_CENTER + [0.0, 0.0, spec.scan_length]
     settings = dict(n_fast=N_ASCANS, n_slow=N_ASCANS, n_depth=N_DEPTH,

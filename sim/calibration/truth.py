@@ -19,10 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import OctError
 from ..frames import apply as _apply
 from .render import CalibCScan
 from .scene import CalibScene
-from ..oct.spec import OctError
 
 
 @dataclass(frozen=True)

@@ -9,17 +9,18 @@
     fan     the closed-form fan scan of a sphere (the analytic reference)
 """
 
-from .cast import EmbreeCaster, MujocoCaster, embree_caster, find_geom, ray_capsule
+from ..errors import OctError
+from .cast import NORMALS, EmbreeCaster, MujocoCaster, embree_caster, find_geom, ray_capsule
 from .cscan import ENGINES, CScan, cast_beams, render_cscan
-from .spec import (SCAN_LAWS, SCANNER_PIVOT_DISTANCE, OctError, ScannerSpec, paraxial_pivot,
-                   replace, scanner_for_eye)
+from .spec import (SCAN_LAWS, SCANNER_PIVOT_DISTANCE, ScannerSpec, paraxial_pivot, replace,
+                   scanner_for_eye)
 from .trace import Traced, refract, trace
 from .truth import OctTruth
 from .volume import SURFACE_THRESHOLD, threshold_margins
 
 __all__ = [
-    "CScan", "ENGINES", "EmbreeCaster", "MujocoCaster", "OctError", "OctTruth", "SCAN_LAWS",
-    "SCANNER_PIVOT_DISTANCE", "SURFACE_THRESHOLD", "ScannerSpec", "Traced", "cast_beams",
-    "embree_caster", "find_geom", "paraxial_pivot", "ray_capsule", "refract", "render_cscan",
-    "replace", "scanner_for_eye", "threshold_margins", "trace",
+    "CScan", "ENGINES", "EmbreeCaster", "MujocoCaster", "NORMALS", "OctError", "OctTruth",
+    "SCAN_LAWS", "SCANNER_PIVOT_DISTANCE", "SURFACE_THRESHOLD", "ScannerSpec", "Traced",
+    "cast_beams", "embree_caster", "find_geom", "paraxial_pivot", "ray_capsule", "refract",
+    "render_cscan", "replace", "scanner_for_eye", "threshold_margins", "trace",
 ]

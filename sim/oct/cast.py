@@ -1,8 +1,9 @@
 """Ray casting in a MuJoCo scene for the OCT, by two interchangeable engines.
 
 ``MujocoCaster`` uses MuJoCo's own ray functions, the source of truth: ``mj_multiRay`` when all
-rays share an origin, otherwise ``mj_ray`` / ``mj_rayMesh`` one ray at a time (~0.3 M rays/s).
-Its normals are the flat facet normals MuJoCo returns.
+rays share an origin, otherwise ``mj_ray`` / ``mj_rayMesh`` one ray at a time (slow for whole
+volumes: docs/notes.md#oct-ray-casting-throughput). Its normals are the flat facet normals
+MuJoCo returns.
 
 ``EmbreeCaster`` does bulk volumes: the posed meshes (``model.mesh_vert``/``mesh_face`` placed
 by ``data.geom_xpos``/``geom_xmat``) go to open3d's ``RaycastingScene`` (Embree, float32),
@@ -28,11 +29,12 @@ import mujoco
 import numpy as np
 import open3d as o3d
 
-from .spec import OctError
+from ..errors import OctError
 
 _NO_HIT = -1.0
 _CUTOFF = 10.0                        # [m] mj_multiRay ignores geoms further than this
 _G = mujoco.mjtGeom
+NORMALS = ("facet", "smooth")
 _PRIMITIVES = {_G.mjGEOM_CAPSULE: "capsule", _G.mjGEOM_SPHERE: "sphere",
                _G.mjGEOM_CYLINDER: "cylinder", _G.mjGEOM_BOX: "box"}
 
@@ -160,8 +162,8 @@ class EmbreeCaster:
 
     def cast_surface(self, geom: int, origins, dirs, normals: str = "smooth"):
         """Hits of one mesh geom: distances (N,), unit normals (N, 3)."""
-        if normals not in ("facet", "smooth"):
-            raise OctError(f"normals: expected 'facet' or 'smooth', got {normals!r}")
+        if normals not in NORMALS:
+            raise OctError(f"normals: expected one of {NORMALS}, got {normals!r}")
         dist, nrm, _ = self._set(("geom", geom), [geom]).cast(origins - self.shift, dirs, normals)
         return dist, nrm
 

@@ -19,15 +19,15 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from ..errors import OctError
 from ..eye import AnteriorSegment
-from .cast import MujocoCaster, embree_caster
-from .spec import (OctError, ScannerSpec)
+from .cast import NORMALS, MujocoCaster, embree_caster
+from .spec import ScannerSpec
 from .trace import Traced, trace
 from .truth import OctTruth
-from .volume import (KIND_METAL, KIND_TISSUE, fill)
+from .volume import KIND_METAL, KIND_TISSUE, fill
 
 ENGINES = ("auto", "mujoco", "embree")
-
 
 
 @dataclass(frozen=True, eq=False)
@@ -48,7 +48,8 @@ def render_cscan(physics, scanner: ScannerSpec, rng: np.random.Generator,
     anterior: the refracting surfaces (geoms named as in ``AnteriorSegment.surfaces()``) of a
     closed-sky eye, None for open sky. engine: "mujoco" (MuJoCo's ray functions; facet normals
     only), "embree" (bulk), "auto" (MuJoCo's mj_multiRay when all beams share the pivot, else
-    Embree). normals at the refracting surfaces: "smooth" or "facet" (sim.oct_cast).
+    Embree). normals at the refracting surfaces (``sim.oct.cast.NORMALS``): "smooth"
+    (interpolated; the Embree engine only) or "facet".
     """
     traced = cast_beams(physics, scanner, anterior, engine, normals)
     model = _model_data(physics)[0]
@@ -74,6 +75,8 @@ def cast_beams(physics, scanner: ScannerSpec, anterior: AnteriorSegment | None =
     in (u, w)."""
     if engine not in ENGINES:
         raise OctError(f"engine: expected one of {ENGINES}, got {engine!r}")
+    if normals not in NORMALS:
+        raise OctError(f"normals: expected one of {NORMALS}, got {normals!r}")
     model, data = _model_data(physics)
     if engine == "auto":
         shared = anterior is None and scanner.scan_law != "telecentric"

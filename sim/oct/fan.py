@@ -20,8 +20,8 @@ import numpy as np
 from ..eye import EyeSpec
 from .spec import SCANNER_PIVOT_DISTANCE
 
-# Pivot to fovea, the renderer's one value for both eyes (see sim.oct_spec: the small-angle
-# R (R + h) / h alone would put it at 17.1 mm; over the 10 mm field 17.8 mm fits 20.6 mm).
+# Pivot to fovea: the ray-cast scanner's one value for both eyes (sim.oct.spec; why 17.8 mm
+# rather than the small-angle estimate: docs/notes.md#oct-scanner-pivot).
 PIVOT_DISTANCE = SCANNER_PIVOT_DISTANCE
 
 

@@ -4,7 +4,7 @@ Scanner frame: origin at the scan pivot, beams leave along -z (toward the retina
 aligned with the eye frame), +x is the fast (U) axis and +y the slow (W) axis. The A-scan (u, w)
 has the nominal field position X_u = (u - (n_fast - 1) / 2) du, Y_w likewise, du = field / n.
 
-Scan laws (the fan-scan distortion knob): ``"fan"`` (default, as ``sim.fanscan``) steers the
+Scan laws (the fan-scan distortion knob): ``"fan"`` (default, as ``sim.oct.fan``) steers the
 beam by angles linear in the field position, theta = X / scan_length, direction
 unit(tan theta_x, tan theta_y, -1); ``"tangent"`` makes tan theta linear in X (a flat-field
 scan, equal spacing on a plane); ``"telecentric"`` sends parallel beams from (X, Y, 0): no fan,
@@ -22,11 +22,10 @@ quantity that sets the flattening (apparent radius ~ R (R + h) / h, h = L - R). 
 pivot is that point, in air. Closed sky: as in ophthalmic OCT the scan pivot is relayed into
 the eye's pupil region; beams in air aim at a virtual pivot behind the cornea, placed by the
 paraxial optics of ``AnteriorSegment`` so that after the four refractions the beams in the
-vitreous diverge from the point L in front of the fovea (for L = 17.8 mm: 5.43 mm behind the
-cornea apex of the porcine eye, 2.1 mm behind its pupil plane; 4.49 mm for the default human
-anterior segment). Air angles are scaled by the angular magnification, so ``field`` is the
-extent at the fovea (it comes out as arc length on the retina within 0.5 %). Refraction is
-Snell at the MuJoCo surfaces, with no paraxial approximation.
+vitreous diverge from the point L in front of the fovea (where that lands per eye:
+docs/notes.md#oct-scanner-pivot). Air angles are scaled by the angular magnification, so
+``field`` is the extent at the fovea (about arc length on the retina). Refraction is Snell at
+the MuJoCo surfaces, with no paraxial approximation.
 """
 
 from __future__ import annotations
@@ -36,19 +35,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import SimError
+from ..errors import OctError
 from ..eye import AnteriorSegment, EyeSpec
+from ..frames import as_transform
 
-# [m] fan pivot to fovea, one value for both eyes. Apparent radii fitted to the segmented
-# C-scans (seed 000: 20.6 / 28.8 mm): model eye open sky 21.95 / 21.32 / 20.89 / 20.62 mm and
-# porcine closed sky 30.36 / 29.23 / 28.47 / 28.00 mm at 17.1 / 17.5 / 17.8 / 18.0 mm;
-# 17.8 mm keeps both within 1.5 % (bench/bench_oct.py prints them).
+# [m] fan pivot to fovea, one value for both eyes: it puts the apparent radii of both eyes
+# near seed 000's 20.6 / 28.8 mm (the sweep: docs/notes.md#oct-scanner-pivot).
 SCANNER_PIVOT_DISTANCE = 17.8e-3
 SCAN_LAWS = ("fan", "tangent", "telecentric")
-
-
-class OctError(SimError):
-    """Bad OCT settings or a scene the OCT cannot image."""
 
 
 def _identity() -> np.ndarray:
@@ -84,8 +78,7 @@ class ScannerSpec:
     speckle_looks: float = 4.0
 
     def __post_init__(self):
-        T = np.array(self.T_world_scanner, dtype=np.float64)
-        _check_pose(T)
+        T = as_transform(self.T_world_scanner, "T_world_scanner", OctError)
         T.setflags(write=False)
         object.__setattr__(self, "T_world_scanner", T)
         object.__setattr__(self, "field", tuple(float(f) for f in self.field))
@@ -145,7 +138,11 @@ def scanner_for_eye(spec: EyeSpec, closed_sky: bool, T_world_eye: np.ndarray | N
                     pivot_distance: float = SCANNER_PIVOT_DISTANCE, **overrides) -> ScannerSpec:
     """The scanner at its anatomical place for ``spec`` (module docstring), aligned with the
     visual axis; ``overrides`` replace any other ScannerSpec field."""
-    T_world_eye = np.eye(4) if T_world_eye is None else np.asarray(T_world_eye, dtype=float)
+    check_fields(overrides, "scanner_for_eye", placed=("T_world_scanner",))
+    T_world_eye = (np.eye(4) if T_world_eye is None
+                   else as_transform(T_world_eye, "T_world_eye", OctError))
+    if not np.isfinite(pivot_distance) or pivot_distance <= 0:
+        raise OctError(f"pivot_distance: expected > 0 m, got {pivot_distance!r}")
     T_eye_scanner = np.eye(4)
     if closed_sky:
         depth, magnification = paraxial_pivot(spec.anterior, pivot_distance)
@@ -177,16 +174,6 @@ def paraxial_pivot(anterior: AnteriorSegment, pivot_distance: float) -> tuple[fl
     return -y / u, u_vitreous / u
 
 
-def _check_pose(T: np.ndarray) -> None:
-    if T.shape != (4, 4) or not np.isfinite(T).all():
-        raise OctError(f"T_world_scanner: expected a finite 4x4 transform, got shape {T.shape}")
-    R = T[:3, :3]
-    if (not np.allclose(R @ R.T, np.eye(3), atol=1e-9) or np.linalg.det(R) < 0
-            or not np.array_equal(T[3], [0.0, 0.0, 0.0, 1.0])):
-        raise OctError("T_world_scanner: expected a rigid transform (orthonormal rotation, "
-                       f"det +1, last row 0 0 0 1), got\n{T}")
-
-
 def _check_settings(s: ScannerSpec) -> None:
     for name in ("n_fast", "n_slow", "n_depth"):
         value = getattr(s, name)
@@ -211,4 +198,15 @@ def _check_settings(s: ScannerSpec) -> None:
 
 def replace(spec: ScannerSpec, **changes) -> ScannerSpec:
     """A copy of ``spec`` with ``changes`` (dataclasses.replace, validated again)."""
+    check_fields(changes, "replace")
     return dataclasses.replace(spec, **changes)
+
+
+def check_fields(settings: dict, where: str, placed=()) -> None:
+    """Raise OctError naming the valid choices if a key of ``settings`` is no ScannerSpec
+    field or one of the ``placed`` fields the caller sets itself (a misspelled override is an
+    error that says so, not a TypeError from the constructor)."""
+    fields = [f.name for f in dataclasses.fields(ScannerSpec) if f.name not in placed]
+    unknown = sorted(set(settings) - set(fields))
+    if unknown:
+        raise OctError(f"{where}: expected ScannerSpec fields from {fields}, got {unknown}")

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .spec import OctError
+from ..errors import OctError
 
 _FD_STEP = 1e-4          # [A-scan indices] finite difference of the Newton Jacobian
 _TOL = 1e-9              # [m] lateral miss distance accepted by world_to_image

@@ -15,7 +15,8 @@ import mujoco
 import numpy as np
 from dm_control import mjcf
 
-from ..errors import SimError, UnknownNameError
+from ..errors import UnknownNameError
+from ..frames import as_transform, quat_wxyz
 from ..kinematics import Kinematics
 
 ASSETS = Path(__file__).resolve().parents[2] / "assets"
@@ -79,11 +80,9 @@ def compose(spec: RobotSpec, instrument: str | None = None,
     root = mjcf.from_path(str(spec.asset))
     root.find("site", MOUNT_SITE).attach(tool)
     if T_world_base is not None:
-        T = _as_transform(T_world_base)
-        quat = np.empty(4)
-        mujoco.mju_mat2Quat(quat, T[:3, :3].flatten())   # MuJoCo order: w, x, y, z
+        T = as_transform(T_world_base, "T_world_base")
         base = root.find("body", BASE_BODY)
-        base.pos, base.quat = T[:3, 3], quat
+        base.pos, base.quat = T[:3, 3], quat_wxyz(T[:3, :3])
     return Composition(spec, instrument, root, f"{tool.model}/{TIP_SITE}")
 
 
@@ -109,7 +108,8 @@ class Rig:
                  T_world_base: np.ndarray | None = None, model: mujoco.MjModel | None = None,
                  prefix: str = ""):
         self.spec = spec
-        self.T_world_base = np.eye(4) if T_world_base is None else _as_transform(T_world_base)
+        self.T_world_base = (np.eye(4) if T_world_base is None
+                             else as_transform(T_world_base, "T_world_base"))
         canonical = compose(spec, instrument)
         self.instrument, self.tip_site = canonical.instrument, prefix + canonical.tip_site
         self.kin = Kinematics.from_mjcf(canonical.mjcf_model, spec.joint_names,
@@ -150,12 +150,3 @@ class Rig:
         """Encoder readings (..., n) of true joint positions q (..., n)."""
         return read_encoders(q, self.spec.encoders, rng)
 
-
-def _as_transform(T) -> np.ndarray:
-    T = np.asarray(T, dtype=float)
-    if T.shape != (4, 4) or not np.allclose(T[3], [0, 0, 0, 1]):
-        raise SimError(f"T_world_base: expected a (4, 4) homogeneous transform, got {T.shape}")
-    R = T[:3, :3]
-    if not np.allclose(R.T @ R, np.eye(3), atol=1e-9) or np.linalg.det(R) < 0:
-        raise SimError("T_world_base: expected a rotation in the upper-left 3x3 block")
-    return T

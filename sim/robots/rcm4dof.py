@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import SimError
+from ..errors import ConfigurationError
 from .base import ASSETS, Composition, Encoder, Rig, RobotSpec, compose
 
 HINGE_ENCODER_RESOLUTION = 2 * np.pi / 2 ** 20    # [rad] (chosen), 0.15 µm at 25 mm
@@ -62,5 +62,5 @@ def rig(instrument: str = "iioct_probe", T_world_base=None) -> Rig:
 def _unit(v, what: str) -> np.ndarray:
     v = np.asarray(v, dtype=float)
     if v.shape != (3,) or not np.all(np.isfinite(v)) or np.linalg.norm(v) == 0:
-        raise SimError(f"{what}: expected a finite nonzero (3,) vector, got {v}")
+        raise ConfigurationError(f"{what}: expected a finite nonzero (3,) vector, got {v}")
     return v / np.linalg.norm(v)

@@ -18,7 +18,8 @@ import pytest
 from scenarios.registration.acquire import Acquirer
 from scenarios.record import make_recorder
 from scenarios.registration.report import cd_reduction, reference_table1, write_report
-from scenarios.registration.runner import pipeline_config, run
+from scenarios.registration.runner import run
+from scenarios.registration.specs import resolve
 from scenarios.errors import ScenarioError
 from scenarios.schema import load, parse
 from scenarios.registration.sweep import SweepFilter, plan_runs, sweep
@@ -55,7 +56,7 @@ def test_schema_lists_every_problem():
 
 
 def test_units_are_converted_once():
-    cfg = pipeline_config(load(FILES[0]))
+    cfg = resolve(load(FILES[0])).pipeline
     assert cfg.icp.max_distance == pytest.approx(20e-6)
     assert cfg.icp.coarse_distance == pytest.approx(80e-6)
 

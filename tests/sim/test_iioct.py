@@ -7,7 +7,7 @@ from octreg import mscan_distances
 from sim.errors import SimError
 from sim.eye import EyeSpec
 from sim.eye_model import eye_mjcf
-from sim.iioct import IioctSpec, acquire, cast
+from sim.iioct import IioctSpec, cast, record_mscan
 
 R = 9.356e-3
 BARE = EyeSpec(name="bare", radius=R, pit_depth=0.0, cup_depth=0.0, rim_height=0.0,
@@ -46,7 +46,7 @@ def test_segmented_mscan_recovers_the_distance(physics):
     rng = np.random.default_rng(1)
     pos, d = _rays(rng)
     spec = IioctSpec()
-    scan = acquire(physics.model.ptr, physics.data.ptr, pos, d, rng, spec)
+    scan = record_mscan(physics.model.ptr, physics.data.ptr, pos, d, rng, spec)
     assert scan.mscan.shape == (len(pos), 1024) and scan.mscan.dtype == np.uint8
     measured = mscan_distances(scan.mscan, spec.pixel_size, spec.threshold)
     ok = np.isfinite(measured)
@@ -63,7 +63,7 @@ def test_dropouts_beyond_range_and_at_grazing_incidence(physics):
     graze = np.array([[0.0, 0.0, -R + 0.3e-3]])
     graze_dir = np.array([[1.0, 0.0, -0.05]])
     for pos, d in ((far, np.array([[0.0, 0.0, -1.0]])), (graze, graze_dir)):
-        scan = acquire(physics.model.ptr, physics.data.ptr, pos, d, rng, spec)
+        scan = record_mscan(physics.model.ptr, physics.data.ptr, pos, d, rng, spec)
         assert np.isnan(mscan_distances(scan.mscan, spec.pixel_size, spec.threshold)).all()
 
 
@@ -71,16 +71,17 @@ def test_medium_mismatch_scales_the_distance(physics):
     pos = np.array([[0.0, 0.0, -R + 5e-3]])
     d = np.array([[0.0, 0.0, -1.0]])
     spec = IioctSpec(distance_noise=0.0, noise_floor=0.0, medium_index=1.0, assumed_index=1.336)
-    scan = acquire(physics.model.ptr, physics.data.ptr, pos, d, np.random.default_rng(0), spec)
+    scan = record_mscan(physics.model.ptr, physics.data.ptr, pos, d, np.random.default_rng(0),
+                        spec)
     measured = mscan_distances(scan.mscan, spec.pixel_size, spec.threshold)[0]
     assert measured == pytest.approx(5e-3 / 1.336, abs=spec.pixel_size)
 
 
 def test_same_seed_same_mscan(physics):
     pos, d = _rays(np.random.default_rng(3), n=50)
-    a = acquire(physics.model.ptr, physics.data.ptr, pos, d, np.random.default_rng(9))
-    b = acquire(physics.model.ptr, physics.data.ptr, pos, d, np.random.default_rng(9))
-    c = acquire(physics.model.ptr, physics.data.ptr, pos, d, np.random.default_rng(10))
+    a = record_mscan(physics.model.ptr, physics.data.ptr, pos, d, np.random.default_rng(9))
+    b = record_mscan(physics.model.ptr, physics.data.ptr, pos, d, np.random.default_rng(9))
+    c = record_mscan(physics.model.ptr, physics.data.ptr, pos, d, np.random.default_rng(10))
     np.testing.assert_array_equal(a.mscan, b.mscan)
     assert not np.array_equal(a.mscan, c.mscan)
 
@@ -89,6 +90,6 @@ def test_bad_poses_raise(physics):
     m, dt = physics.model.ptr, physics.data.ptr
     rng = np.random.default_rng(0)
     with pytest.raises(SimError, match="expected positions"):
-        acquire(m, dt, np.zeros((3, 2)), np.ones((3, 2)), rng)
+        record_mscan(m, dt, np.zeros((3, 2)), np.ones((3, 2)), rng)
     with pytest.raises(SimError, match="non-zero"):
-        acquire(m, dt, np.zeros((1, 3)), np.zeros((1, 3)), rng)
+        record_mscan(m, dt, np.zeros((1, 3)), np.zeros((1, 3)), rng)

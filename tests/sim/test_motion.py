@@ -36,7 +36,7 @@ def rig(request):
 
 @pytest.fixture(scope="module")
 def physics_run(rig):
-    return motion.acquire(rig, _grid(rig), np.random.default_rng(7), mode="physics")
+    return motion.drive(rig, _grid(rig), np.random.default_rng(7), mode="physics")
 
 
 def _rms(e):
@@ -66,7 +66,7 @@ def test_measured_differs_from_truth_by_encoder_error_only(physics_run):
 
 
 def test_same_seed_gives_identical_output(rig, physics_run):
-    again = motion.acquire(rig, _grid(rig), np.random.default_rng(7), mode="physics")
+    again = motion.drive(rig, _grid(rig), np.random.default_rng(7), mode="physics")
     for field in ("times", "positions", "directions", "joint_positions", "commanded"):
         assert np.array_equal(getattr(again, field), getattr(physics_run, field)), field
     for field in ("positions", "directions", "joint_positions"):
@@ -74,16 +74,16 @@ def test_same_seed_gives_identical_output(rig, physics_run):
 
 
 def test_kinematic_mode_follows_path_exactly(rig):
-    acq = motion.acquire(rig, _grid(rig), np.random.default_rng(0), mode="kinematic")
+    acq = motion.drive(rig, _grid(rig), np.random.default_rng(0), mode="kinematic")
     np.testing.assert_allclose(acq.truth.positions, acq.commanded, rtol=0, atol=1e-9)
-    other = motion.acquire(rig, _grid(rig), np.random.default_rng(1), mode="kinematic")
+    other = motion.drive(rig, _grid(rig), np.random.default_rng(1), mode="kinematic")
     assert np.array_equal(other.truth.positions, acq.truth.positions)
     assert not np.array_equal(other.joint_positions, acq.joint_positions)   # encoder noise
 
 
 def test_rcm_tool_direction_points_from_rcm():
     rig = make_rig("rcm4dof", "iioct_probe", T_RCM)
-    acq = motion.acquire(rig, _grid(rig, 4e-3, 2e-3), np.random.default_rng(0), "kinematic")
+    acq = motion.drive(rig, _grid(rig, 4e-3, 2e-3), np.random.default_rng(0), "kinematic")
     from_rcm = acq.truth.positions - T_RCM[:3, 3]
     from_rcm /= np.linalg.norm(from_rcm, axis=1, keepdims=True)
     np.testing.assert_allclose(acq.truth.directions, from_rcm, atol=1e-9)
@@ -110,7 +110,7 @@ def test_timed_path_and_bad_inputs():
     with pytest.raises(motion.MotionError, match="two distinct"):
         motion.timed_path(np.zeros((3, 3)))
     with pytest.raises(motion.MotionError, match="mode"):
-        motion.acquire(make_rig("sher"), np.eye(3) * 1e-3, np.random.default_rng(0), "fast")
+        motion.drive(make_rig("sher"), np.eye(3) * 1e-3, np.random.default_rng(0), "fast")
 
 
 def test_unreachable_path_names_the_time():
@@ -118,4 +118,4 @@ def test_unreachable_path_names_the_time():
     tip = rig.kin.tip(np.zeros(5))[0]
     waypoints = np.array([tip, tip + [0.04, 0.0, 0.0]])                 # past the x travel
     with pytest.raises(UnreachableTargetError, match=r"t = \d+\.\d+ s.*µm off"):
-        motion.acquire(rig, waypoints, np.random.default_rng(0), mode="kinematic")
+        motion.drive(rig, waypoints, np.random.default_rng(0), mode="kinematic")

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from sim.errors import UnknownNameError
+from sim.errors import ConfigurationError, UnknownNameError
 from sim.trajectories import SPACINGS, pattern, plan, spacing_value, subsample
 
 ONH = (4.0e-3, 0.3e-3)
@@ -52,7 +52,7 @@ def test_subsample_keeps_every_kth_row_and_sample():
                                -5e-3 + 300e-6 * np.arange(34), atol=1e-12)
     dense_set = set(map(tuple, np.round(dense.xy, 12)))
     assert all(tuple(p) in dense_set for p in np.round(sub.xy, 12))
-    with pytest.raises(ValueError, match="multiple"):
+    with pytest.raises(ConfigurationError, match="multiple of the dense 5e-05 m, got 7e-05"):
         subsample(dense, 70e-6)
 
 

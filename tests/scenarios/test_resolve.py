@@ -1,0 +1,138 @@
+"""A scenario resolves to SI specs in one place: every leaf key of the shipped scenarios has an
+effect on them, and the acquisition caches (keyed by those specs) never return a product made
+for other settings."""
+
+import typing
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from scenarios.calibration.specs import resolve as resolve_calibration
+from scenarios.errors import ScenarioError
+from scenarios.registration import acquire
+from scenarios.registration.specs import resolve as resolve_registration
+from scenarios.schema import load
+from scenarios.shipped import CALIBRATION_FILES, REGISTRATION_FILES
+from scenarios.study import with_value
+
+SHIPPED = {"registration": (REGISTRATION_FILES / "model_eye_T2_S3.toml", resolve_registration),
+           "calibration": (CALIBRATION_FILES / "subretinal.toml", resolve_calibration)}
+
+
+def leaves(data: dict, prefix: str = ""):
+    """(dotted key, value) of every leaf of a dumped scenario (defaults included)."""
+    for key, value in data.items():
+        if isinstance(value, dict):
+            yield from leaves(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}", value
+
+
+def annotation(model, key: str):
+    for part in key.split(".")[:-1]:
+        model = model.model_fields[part].annotation
+    return model.model_fields[key.split(".")[-1]].annotation
+
+
+def literals(tp) -> list:
+    if typing.get_origin(tp) is typing.Literal:
+        return list(typing.get_args(tp))
+    return [v for arg in typing.get_args(tp) for v in literals(arg)]
+
+
+def candidates(value, tp) -> list:
+    """Other values for a leaf, most natural first."""
+    choices = [c for c in literals(tp) if c != value]
+    if isinstance(value, bool):
+        return [not value]
+    if isinstance(value, list):
+        if value and isinstance(value[0], str):
+            return [[c for c in choices[:1]] or value[:1]] + [value[:1]]
+        return [[value[0] + 2, *value[1:]]]
+    if isinstance(value, str):
+        return choices or [value + " changed"]
+    if isinstance(value, int):
+        return [value + 1, value - 1]
+    if isinstance(value, float):
+        return [v for v in (value * 1.5, value * 0.5, value + 1.0, 0.1) if v != value]
+    return [1.0, 1]                                        # None: an optional number
+
+
+def perturbed(scn, key: str, value):
+    for other in candidates(value, annotation(type(scn), key)):
+        try:
+            return with_value(scn, key, other)
+        except ScenarioError:
+            continue
+    raise AssertionError(f"no valid other value for {key} = {value!r}")
+
+
+@pytest.mark.parametrize("kind", sorted(SHIPPED))
+def test_every_leaf_key_changes_the_resolved_specs(kind):
+    path, resolve = SHIPPED[kind]
+    scn = load(path)
+    base = resolve(scn)
+    keys = [(k, v) for k, v in leaves(scn.model_dump(mode="json")) if k != "kind"]
+    assert len(keys) > 15
+    dead = [k for k, v in keys if resolve(perturbed(scn, k, v)) == base]
+    assert dead == []
+
+
+# --- caches: a product from a shared Acquirer equals a fresh Acquirer's ----------------------
+
+def _fake_sim(monkeypatch):
+    """Cheap stand-ins for the simulator whose products fingerprint all of their inputs."""
+    fp = lambda *a, **k: repr((a, sorted(k.items())))            # noqa: E731
+
+    def build_scene(*a, **k):
+        return SimpleNamespace(fp=fp("scene", *a, **k), T_world_eye=np.eye(4), eye=a[0],
+                               model=None, data=None)
+
+    def render_cscan(physics, scanner, rng, anterior=None):
+        return SimpleNamespace(fp=fp("cscan", scanner, anterior, rng.random()),
+                               volume=None, voxel_size=None)
+
+    def scan(scene, pattern, rng, **k):
+        sel = lambda mask: SimpleNamespace(fp=fp(made.fp, "select", mask))   # noqa: E731
+        made = SimpleNamespace(fp=fp("scan", scene.fp, pattern.name, pattern.spacing,
+                                     rng.random(), **k), select=sel)
+        return made
+
+    monkeypatch.setattr(acquire, "build_scene", build_scene)
+    monkeypatch.setattr(acquire, "scanner_for_eye", lambda *a, **k: fp("scanner", *a, **k))
+    monkeypatch.setattr(acquire, "render_cscan", render_cscan)
+    monkeypatch.setattr(acquire, "cscan_surface", lambda *a: np.zeros((1, 3)))
+    monkeypatch.setattr(acquire, "scan", scan)
+    monkeypatch.setattr(acquire, "_cloud", lambda s: s.fp)
+
+
+def _products(acq, specs) -> tuple:
+    return (acq.scene(specs).fp, acq.oct(specs).cscan.fp, acq.iioct(specs), acq.dense_grid(specs))
+
+
+def test_a_cached_stage_never_returns_a_product_of_other_settings(monkeypatch):
+    _fake_sim(monkeypatch)
+    scn = load(SHIPPED["registration"][0])
+    shared = acquire.Acquirer()
+    _products(shared, resolve_registration(scn))
+    stale = []
+    for key, value in leaves(scn.model_dump(mode="json")):
+        if key == "kind":
+            continue
+        specs = resolve_registration(perturbed(scn, key, value))
+        if _products(shared, specs) != _products(acquire.Acquirer(), specs):
+            stale.append(key)
+    assert stale == []
+
+
+def test_the_fake_simulator_sees_the_settings(monkeypatch):
+    """The check above can fail: the products do depend on the keys the stages use."""
+    _fake_sim(monkeypatch)
+    scn = load(SHIPPED["registration"][0])
+    before = _products(acquire.Acquirer(), resolve_registration(scn))
+    for key, value in [("oct.grid", [512, 128]), ("seed", 0), ("eye.closed_sky", False),
+                       ("iioct.distance_noise_um", 5.0), ("trajectory.standoff_mm", 3.0)]:
+        after = _products(acquire.Acquirer(),
+                          resolve_registration(perturbed(scn, key, value)))
+        assert after != before, key
