@@ -4,9 +4,9 @@ ILM included), beside the 3 s target (seed 001's C-scan rate, 0.326 Hz); then on
 acquisition as seed 001 runs it - 9 calibration volumes, then 10 targets slightly above holes,
 each reached from the base position (servo_to in physics + render) - beside the 90 s target.
 A volume is 268 MB of uint8: each is dropped as soon as it is timed. Last, the shipped board
-scenario end to end (``scenarios.calib_runner``: servo, render, tip finding, LM fit, targeting,
-statistics), with manual tips only (9 calibration + 1 planning + 10 target volumes, the
-count of the 90 s target) and as shipped (manual and automatic passes: 30 volumes).
+scenario end to end (``scenarios.calibration.runner``: servo, render, tip finding, LM fit,
+targeting, statistics), with manual tips only (9 calibration + 1 planning + 10 target volumes,
+the count of the 90 s target) and as shipped (manual and automatic passes: 30 volumes).
 
     .venv/bin/python bench/bench_calibration_oct.py [--repeats 3] [--png DIR] [--skip-volumes]
 
@@ -23,8 +23,7 @@ from pathlib import Path
 import sim  # noqa: F401  (headless rendering backend, before dm_control)
 import numpy as np
 
-from sim.calibration.render import render_calibration
-from sim.calibration.render import image_at
+from sim.calibration.render import image_at, render_calibration
 from sim.calibration.scene import TARGET_CENTER, build_calibration_scene, move_to
 from sim.calibration.truth import tip_truth
 

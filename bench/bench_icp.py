@@ -37,7 +37,8 @@ def open3d_paper(src, tgt, T_init):
 
 
 METHODS = {
-    "eyesim (coarse-to-fine, 10k subsample)": lambda s, t, T0: icp_point_to_plane(s, t, T0).T,
+    "eyesim (coarse-to-fine, 10k subsample)": lambda s, t, T0: icp_point_to_plane(
+        s, t, T0, coarse_distance=640e-6).T,
     "eyesim, paper single stage, full source": lambda s, t, T0: icp_point_to_plane(
         s, t, T0, coarse_distance=None, max_source_points=None).T,
     "open3d registration_icp, paper parameters": open3d_paper,

@@ -46,12 +46,12 @@ def run(spacing: float) -> None:
         waypoints = serpentine(SIDE, spacing, center)
         for mode, target in TARGETS.items():
             start = time.perf_counter()
-            acq = motion.drive(rig, waypoints, np.random.default_rng(0), mode=mode)
+            driven = motion.drive(rig, waypoints, np.random.default_rng(0), mode=mode)
             wall = time.perf_counter() - start
-            truth = np.linalg.norm(acq.truth.positions - acq.commanded, axis=1)
-            meas = np.linalg.norm(acq.positions - acq.commanded, axis=1)
-            print(f"  {label:22s} {mode:9s} {len(acq.times):6d} samples "
-                  f"{acq.times[-1]:7.1f} s robot time   wall {wall:6.2f} s (target <= "
+            truth = np.linalg.norm(driven.truth.positions - driven.commanded, axis=1)
+            meas = np.linalg.norm(driven.positions - driven.commanded, axis=1)
+            print(f"  {label:22s} {mode:9s} {len(driven.times):6d} samples "
+                  f"{driven.times[-1]:7.1f} s robot time   wall {wall:6.2f} s (target <= "
                   f"{target:.0f} s)   tip error RMS/max: truth {_rms(truth):.2f}/"
                   f"{truth.max() * 1e6:.2f} µm, measured {_rms(meas):.2f} µm")
 

@@ -3,7 +3,7 @@ at cornea and lens, retina and wires, volume fill), and ray throughput on the 18
 retina mesh by MuJoCo (mj_multiRay, mj_ray in a Python loop) beside open3d's RaycastingScene
 (Embree) and eyesim's EmbreeCaster (Embree + float64 refinement), measured in one run.
 
-    .venv/bin/python bench/bench_oct.py [--repeats 3]
+    .venv/bin/python bench/bench_oct.py [--repeats 3] [--pivot-sweep]
 
 Anchor: one C-scan <= 1 s on this machine (2 cores).
 """
@@ -132,12 +132,33 @@ def _caster(m, d, origin, dirs) -> float:
     return len(dirs) / _best(lambda: caster.cast_group(GROUP_RETINA, origins, dirs))
 
 
+def pivot_sweep(distances=(17.1e-3, 17.5e-3, 17.8e-3, 18.0e-3)) -> None:
+    """Apparent radius of each eye's segmented C-scan per pivot distance (docs/notes.md)."""
+    print("apparent radius [mm] per pivot distance   seed 000: model eye 20.6, porcine 28.8")
+    eyes = ((model_eye(), False), (porcine(), True))
+    physics = [mjcf.Physics.from_mjcf_model(eye_mjcf(e, closed_sky=c)) for e, c in eyes]
+    for L in distances:
+        radii = []
+        for (eye, closed), ph in zip(eyes, physics):
+            scan = render_cscan(ph, scanner_for_eye(eye, closed, pivot_distance=L),
+                                np.random.default_rng(0), anterior=eye.anterior if closed else None)
+            pts = octreg.to_zup(octreg.cscan_surface(scan.volume, scan.voxel_size,
+                                                     SURFACE_THRESHOLD))
+            radii.append(octreg.fit_sphere(pts).radius * 1e3)
+        print(f"  L = {L * 1e3:.1f} mm: model eye (open sky) {radii[0]:.2f}, porcine (closed "
+              f"sky) {radii[1]:.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--pivot-sweep", action="store_true",
+                        help="also print the apparent radii over pivot distances")
     args = parser.parse_args()
     time_cscan(args.repeats)
     ray_rates()
+    if args.pivot_sweep:
+        pivot_sweep()
 
 
 if __name__ == "__main__":

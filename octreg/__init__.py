@@ -5,18 +5,17 @@ Seed 001: needle-tip localisation, the OCT -> robot map, refraction dewarping.
 """
 
 from .alignment import initial_alignment
-from .calibration import AffineMap, InvalidModelError, calibration_positions, fit_affine_lm
+from .calibration import AffineMap, calibration_positions, fit_affine_lm
 from .clouds import iioct_points
 from .cpd import NonrigidResult, cpd_nonrigid, transfer_displacements
 from .curvature import correct_curvature, target_sphere_center
-from .errors import (DegenerateFitError, InvalidCloudError, MissingLandmarkError, OctregError,
-                     RegistrationFailedError, TooFewPointsError)
+from .errors import (ConfigurationError, DegenerateFitError, InvalidCloudError,
+                     InvalidModelError, MissingLandmarkError, NeedleNotFoundError, OctregError,
+                     RegistrationFailedError, TooFewPointsError, TotalInternalReflectionError)
 from .icp import RegistrationResult, estimate_normals, icp_point_to_plane
 from .landmarks import Landmarks
-from .needle import (NeedleNotFoundError, ThresholdTipDetector, TipDetection, TipDetector,
-                     locate_tip)
-from .refraction import (LocalSurface, TotalInternalReflectionError, dewarp, local_surface,
-                         snell_angle)
+from .needle import ThresholdTipDetector, TipDetection, TipDetector, locate_tip
+from .refraction import LocalSurface, dewarp, local_surface, snell_angle
 from .metrics import (chamfer_distance, crop_to_cylinder, mfme, nearest_distances,
                       overlap_radius, target_registration_error)
 from .pipeline import (CPDConfig, ICPConfig, PipelineResult, RegistrationConfig, SurfaceCloud,
@@ -25,7 +24,7 @@ from .segmentation import R_ZUP_OCT, cscan_surface, mscan_distances, to_zup
 from .sphere import Sphere, fit_sphere
 
 __all__ = [
-    "AffineMap", "InvalidModelError", "LocalSurface", "NeedleNotFoundError",
+    "AffineMap", "ConfigurationError", "InvalidModelError", "LocalSurface", "NeedleNotFoundError",
     "ThresholdTipDetector", "TipDetection", "TipDetector", "TotalInternalReflectionError",
     "calibration_positions", "dewarp", "fit_affine_lm", "local_surface", "locate_tip",
     "snell_angle", "NonrigidResult", "cpd_nonrigid", "transfer_displacements",

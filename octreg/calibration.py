@@ -111,7 +111,7 @@ def calibration_positions(n: int, lower, upper, rng: np.random.Generator,
     when the smallest singular value of its centred box-normalised coordinates over sqrt(n)
     is >= min_spread (a uniform cube gives about 0.29), so it is far from coplanar.
     """
-    if as_count(n, "calibration_positions n") < 4:
+    if as_count(n, "calibration_positions n", 0) < 4:
         raise TooFewPointsError(f"calibration_positions: expected an integer n >= 4, got {n!r}")
     if not isinstance(rng, np.random.Generator):
         raise ConfigurationError(

@@ -16,7 +16,11 @@ def iioct_points(tip_positions, tip_directions, distances) -> np.ndarray:
     """
     x = as_points(tip_positions, "tip_positions")
     v = as_points(tip_directions, "tip_directions")
-    d = np.asarray(distances, dtype=np.float64)
+    try:
+        d = np.asarray(distances, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InvalidCloudError(f"distances: expected (N,) numbers [m], got {distances!r:.200}") \
+            from None
     if v.shape != x.shape or d.shape != (len(x),):
         raise InvalidCloudError(
             f"iioct_points: expected positions (N, 3), directions (N, 3), distances (N,), got "

@@ -57,11 +57,11 @@ class CPDConfig:
     """Nonrigid CPD settings, SI; the keyword defaults of ``cpd_nonrigid``, ``voxel_downsample``
     and ``transfer_displacements`` are these fields'.
 
+    Defaults alpha, beta: seed 000's 0.0003 µm^-2 and 2 µm, its Fig. 8 (docs/notes.md#cpd-units).
     alpha [m^-2]: a float or (3,) per axis (x, y, z of the target frame); beta [m]: kernel
-    width; their defaults are seed 000's 0.0003 and 2 read per µm (docs/notes.md#cpd-units).
-    w: outlier weight in [0, 1); max_iterations; tolerance on |delta sigma^2| [m^2] (pycpd's
-    0.001 in mm^2); spacing [m]: voxel downsampling of the aligned OCT cloud (seed 000:
-    300 µm); neighbours: the dense transfer's k (seed 000: 4).
+    width; w: outlier weight in [0, 1); max_iterations; tolerance on |delta sigma^2| [m^2]
+    (pycpd's 0.001 in mm^2); spacing [m]: voxel downsampling of the aligned OCT cloud (seed
+    000: 300 µm); neighbours: the dense transfer's k (seed 000: 4).
     """
 
     alpha: float | tuple[float, float, float] = 3e8
@@ -158,8 +158,8 @@ def _alpha_vector(alpha) -> np.ndarray:
     except ValueError:                               # ragged nesting
         values = np.empty(0, dtype=object)
     if values.ndim == 0:
-        return np.full(3, as_positive(alpha, "alpha", "a positive finite value [m^-2] (or "
-                                                      "three, one per axis)"))
+        return np.full(3, as_positive(alpha, "alpha", "a positive finite real number [m^-2] "
+                                                      "(or three, one per axis)"))
     if values.shape != (3,) or values.dtype.kind not in "iuf":
         raise ConfigurationError(f"alpha: expected a real or a (3,) sequence of reals (alpha_x, "
                           f"alpha_y, alpha_z) [m^-2], got {alpha!r}")

@@ -47,13 +47,13 @@ class ICPConfig:
 
     Seed 000's printed values: max_distance 20 µm, max_iterations 100, relative_rmse 1e-6, one
     stage (coarse_distance None). Library choices: relative_fitness 1e-6 (open3d's);
-    coarse_distance: start of a schedule halving to max_distance (docs/notes.md#icp-coarse-schedule);
-    max_source_points: source subsample (None: all); normal_neighbours: k of the target
-    normals, open3d's usual 30 (fewer keep fine features, docs/notes.md#normals-on-sparse-clouds);
-    min_motion [m]: a stage also ends when an update moves no source point farther (0: open3d's
-    criteria alone); on_failure: "raise" a RegistrationFailedError when a stage finds too few
-    correspondences, or "keep" the pose reached and say so in ``status``
-    (docs/notes.md#icp-on-failure).
+    coarse_distance: start of a schedule halving to max_distance
+    (docs/notes.md#icp-coarse-schedule); max_source_points: source subsample (None: all);
+    normal_neighbours: k of the target normals, open3d's usual 30 (fewer keep fine features,
+    docs/notes.md#normals-on-sparse-clouds); min_motion [m]: a stage also ends when an update
+    moves no source point farther (0: open3d's criteria alone); on_failure: "raise" a
+    RegistrationFailedError when a stage finds too few correspondences, or "keep" the pose
+    reached and say so in ``status`` (docs/notes.md#icp-on-failure).
     """
 
     max_distance: float = 20e-6

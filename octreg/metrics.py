@@ -67,7 +67,7 @@ def crop_to_cylinder(a, b, crop_radius="auto", axis_xy=None, cell: float = COVER
     """Both clouds cropped to the z-parallel cylinder; returns (a_cropped, b_cropped)."""
     a = as_points(a, "crop a")
     b = as_points(b, "crop b")
-    check_crop_radius(crop_radius)
+    check_crop_radius(crop_radius, allow_none=False)
     axis = overlap_axis(a, b) if axis_xy is None else _axis_xy(axis_xy)
     radius = overlap_radius(a, b, axis, cell) if crop_radius == "auto" else float(crop_radius)
     if not radius > 0:
@@ -83,11 +83,14 @@ def crop_to_cylinder(a, b, crop_radius="auto", axis_xy=None, cell: float = COVER
     return a[ka], b[kb]
 
 
-def check_crop_radius(crop_radius) -> None:
-    """ConfigurationError unless ``crop_radius`` is None, "auto" or a finite radius > 0 [m]."""
-    if crop_radius is None or (isinstance(crop_radius, str) and crop_radius == "auto"):
+def check_crop_radius(crop_radius, allow_none: bool = True) -> None:
+    """ConfigurationError unless ``crop_radius`` is "auto", a finite radius > 0 [m] or (when
+    ``allow_none``) None."""
+    if (crop_radius is None and allow_none) or (isinstance(crop_radius, str)
+                                                and crop_radius == "auto"):
         return
-    as_positive(crop_radius, "crop_radius", "None, 'auto' or a finite radius > 0 [m]")
+    choices = "None, 'auto'" if allow_none else "'auto'"
+    as_positive(crop_radius, "crop_radius", f"{choices} or a finite radius > 0 [m]")
 
 
 def _axis_xy(axis_xy) -> np.ndarray:

@@ -106,10 +106,10 @@ class CurvatureMap:
 class PipelineResult:
     """Everything the pipeline made. Clouds are (N, 3) [m]: ``raw`` (source as given),
     ``corrected`` (after CC; = raw without CC), ``aligned`` (after the initial alignment, target
-    frame), ``registered`` (after ICP, target frame). T_target_source maps ``corrected`` points
-    into the target frame; ``map_points`` applies CC, T_target_source and (CPD) the
-    nonrigid displacements. With method "cpd", ``icp`` is None, T_target_source the initial
-    alignment, ``cpd`` the CPD run and ``nonrigid`` its deformation."""
+    frame), ``registered`` (after ICP or CPD, target frame). T_target_source (4, 4) maps
+    ``corrected`` points into the target frame; ``map_points`` applies CC, T_target_source and
+    (CPD) the nonrigid displacements. With method "cpd", ``icp`` is None, T_target_source the
+    initial alignment, ``cpd`` the CPD run and ``nonrigid`` its deformation."""
 
     config: RegistrationConfig
     sphere_source: Sphere

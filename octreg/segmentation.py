@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import InvalidCloudError
-from .validation import as_voxel_size
+from .validation import as_positive, as_real, as_voxel_size
 
 # rows: x, y, z of the z-up frame in terms of (U, V, W)
 R_ZUP_OCT = np.array([[1.0, 0.0, 0.0],
@@ -39,6 +39,7 @@ def cscan_surface(volume: np.ndarray, voxel_size, threshold: float) -> np.ndarra
     if vol.ndim != 3 or min(vol.shape) == 0:
         raise InvalidCloudError(f"cscan_surface: expected a (U, V, W) volume, got shape {vol.shape}")
     size = as_voxel_size(voxel_size)
+    threshold = as_real(threshold, "threshold", "a finite intensity")
     v = first_bright_index(vol, threshold, axis=1)          # (U, W)
     u_idx, w_idx = np.nonzero(v >= 0)
     return np.column_stack([u_idx, v[u_idx, w_idx], w_idx]) * size
@@ -53,12 +54,13 @@ def mscan_distances(mscan: np.ndarray, pixel_size: float, threshold: float,
     m = np.asarray(mscan)
     if m.ndim != 2 or min(m.shape) == 0:
         raise InvalidCloudError(f"mscan_distances: expected a (T, D) M-scan, got shape {m.shape}")
-    if not pixel_size > 0:
-        raise InvalidCloudError(f"pixel_size: expected > 0 [m], got {pixel_size}")
+    pixel_size = as_positive(pixel_size, "pixel_size", "a finite pixel size > 0 [m]")
+    threshold = as_real(threshold, "threshold", "a finite intensity")
+    offset = as_real(offset, "offset", "a finite distance [m]")
     idx = first_bright_index(m, threshold, axis=1)
     return np.where(idx >= 0, offset + idx * pixel_size, np.nan)
 
 
 def to_zup(points_oct: np.ndarray) -> np.ndarray:
-    """oct-frame points (N, 3) -> the z-up registration frame (x = U, y = W, z = -V)."""
+    """oct-frame points (N, 3) [m] -> the z-up registration frame (x = U, y = W, z = -V)."""
     return np.asarray(points_oct) @ R_ZUP_OCT.T

@@ -2,17 +2,17 @@
 
 Eq. 2 is a plain least-squares fit over all points. On a real retina the foveal pit, the optic
 nerve head cup and the vessels are systematic departures from the sphere, not noise, and a plain
-fit is pulled toward them (tens of µm of radius on a phantom-like cap). The fit here therefore
-runs in three steps:
+fit is pulled toward them (docs/notes.md#sphere-fit). The fit here therefore runs in three
+steps:
 
 1. algebraic start (Kåsa): |p|^2 = 2 c·p + (r^2 - |c|^2) solved linearly;
 2. geometric refinement of eq. 2 by Gauss–Newton on (c, r) (four unknowns, well conditioned
-   from the algebraic start: a hand-written step is ten times faster than scipy's
-   ``least_squares`` here, and a test checks the two agree);
+   from the algebraic start: a hand-written step is faster than scipy's ``least_squares``,
+   docs/notes.md#sphere-fit, and a test checks the two agree);
 3. iteratively reweighted with Tukey's biweight on the residuals, its scale taken from their
-   median absolute deviation and re-estimated at every step: a point whose residual exceeds ~4.7 robust standard deviations
-   (a pit, a cup, a vessel ridge, a wire) gets weight zero, so features do not bias the
-   sphere, while Gaussian noise keeps 95 % efficiency and no bias.
+   median absolute deviation and re-estimated at every step: a point whose residual exceeds
+   ~4.7 robust standard deviations (a pit, a cup, a vessel ridge, a wire) gets weight zero, so
+   features do not bias the sphere, while Gaussian noise keeps 95 % efficiency and no bias.
 
 ``robust=False`` gives eq. 2 exactly as printed, for comparison.
 """

@@ -12,8 +12,8 @@ from rich.table import Table
 from octreg import OctregError
 from sim.errors import SimError
 
-from .io import versions, write_json
 from .errors import ScenarioError
+from .io import versions, write_json
 
 RERUN_MODES = ("save", "spawn", "off")
 
@@ -69,25 +69,30 @@ def run_cmd(file: Path = typer.Argument(..., help="A scenario TOML file (registr
                                                     "calibration)."),
             out: Path = typer.Option(None, help="Output folder (default runs/<file stem>)."),
             seed: int = typer.Option(None, help="Override the scenario's seed."),
+            set_: list[str] = typer.Option([], "--set", help="KEY=VALUE override "
+                                                            "(repeatable)."),
             rerun: str = typer.Option("off", help="Rerun recording: save, spawn or off.")):
     """Run one scenario; write result.json (and recording.rrd): a registration (seed 000) or,
     for kind = "calibration", a calibration and targeting run (seed 001) with its report."""
-    _run_file(file, out, seed, rerun, None)
+    _run_file(file, out, seed, set_, rerun, None)
 
 
 @app.command()
 def calibrate(file: Path = typer.Argument(..., help="A calibration scenario TOML file."),
               out: Path = typer.Option(None, help="Output folder (default runs/<file stem>)."),
               seed: int = typer.Option(None, help="Override the scenario's seed."),
+              set_: list[str] = typer.Option([], "--set", help="KEY=VALUE override "
+                                                              "(repeatable)."),
               rerun: str = typer.Option("off", help="Rerun recording: save, spawn or off.")):
     """Seed 001: calibrate the OCT to the robot, reach the targets, write Tables I-II."""
-    _run_file(file, out, seed, rerun, "calibration")
+    _run_file(file, out, seed, set_, rerun, "calibration")
 
 
-def _run_file(file: Path, out: Path | None, seed: int | None, rerun: str,
+def _run_file(file: Path, out: Path | None, seed: int | None, sets: list[str], rerun: str,
               kind: str | None) -> None:
-    from .record import make_recorder
+    from .batch import Planned, run_one
     from .schema import load
+    from .study import apply_sets
 
     mode = _rerun_mode(rerun)
     scn = load(file)
@@ -95,41 +100,37 @@ def _run_file(file: Path, out: Path | None, seed: int | None, rerun: str,
         raise ScenarioError(f"{file}: expected a scenario of kind {kind!r}, got {scn.kind!r}")
     if seed is not None:
         scn = scn.model_copy(update={"seed": seed})
+    scn = apply_sets(scn, sets)
     out = out or Path("runs") / file.stem
-    recorder = make_recorder(mode, file.stem, out / "recording.rrd")
-    try:
-        with console.status(f"running {scn.name}") as status:
-            if scn.kind == "calibration":
-                _calibration(scn, out, recorder, status)
-            else:
-                _registration(scn, out, recorder)
-    except BaseException:
-        recorder.discard()                       # nothing half-written is left behind
-        raise
-    recorder.close()
+    kept = []
+    with console.status(f"running {scn.name}") as status:
+        row = run_one(Planned(file.stem, scn), out, _executor(scn, status, kept), mode)
+    if row["status"].startswith("failed"):
+        err_console.print(f"[bold red]error:[/] {row['status']} (record: {out / 'result.json'})")
+        raise typer.Exit(2)
+    _print_run(scn, kept[0], out)
     console.print(f"wrote {out / 'result.json'}")
 
 
-def _registration(scn, out: Path, recorder) -> None:
-    from .registration.figure import registration_png
-    from .registration.runner import run
+def _executor(scn, status, kept: list):
+    if scn.kind == "calibration":
+        from .calibration.execute import executor
 
-    output = run(scn, recorder=recorder)
-    write_json(out / "result.json", output.figures | {"status": "ok"})
-    console.print(_run_table(output.figures))
-    console.print(f"picture: {registration_png(output, out / 'registration.png')}")
+        return executor(lambda msg: status.update(f"{scn.name}: {msg}"), keep=kept)
+    from .registration.execute import executor
+
+    return executor(picture=True, keep=kept)
 
 
-def _calibration(scn, out: Path, recorder, status) -> None:
-    from .calibration.report import save_run
-    from .calibration.runner import run_calibration, summary_markdown
+def _print_run(scn, output, out: Path) -> None:
+    if scn.kind == "calibration":
+        from .calibration.runner import summary_markdown
 
-    output = run_calibration(scn, recorder, progress=lambda msg: status.update(
-        f"{scn.name}: {msg}"))
-    files_ = save_run(out, output)
-    write_json(out / "result.json", output.figures | {"status": "ok"})
-    console.print(summary_markdown(output.figures))
-    console.print(f"report: {files_[-1]}")
+        console.print(summary_markdown(output.figures))
+        console.print(f"report: {out / 'report.md'}")
+    else:
+        console.print(_run_table(output.figures))
+        console.print(f"picture: {out / 'registration.png'}")
 
 
 def _run_table(f: dict) -> Table:
@@ -144,52 +145,89 @@ def _run_table(f: dict) -> Table:
 
 
 @app.command()
-def sweep(trajectory: str = typer.Option(None, help="Trajectories [default: T1,T2; with "
-                                                     "--alpha T1]."),
-          spacing: str = typer.Option(None, help="Spacings [default: S1,S2,S3; with --alpha "
-                                                 "S1]."),
-          eye: str = typer.Option(None, help="Eyes [default: model_eye,porcine; with --alpha "
-                                             "model_eye]."),
-          cc: str = typer.Option(None, help="Curvature correction off, on or both [default: "
-                                            "off,on; with --alpha off]."),
-          alpha: str = typer.Option(None, help="Fig. 8: CPD at these alphas (per µm², e.g. "
-                                               "2,0.0003,0.00005; [x,y,z] per axis) beside "
-                                               "CC + ICP."),
+def sweep(trajectory: str = typer.Option("T1,T2", help="Trajectories, comma-separated."),
+          spacing: str = typer.Option("S1,S2,S3", help="Spacings, comma-separated."),
+          eye: str = typer.Option(",".join(EYES), help="Eyes, comma-separated."),
+          cc: str = typer.Option("off,on", help="Curvature correction: off, on or both."),
           out: Path = typer.Option(Path("runs/sweep"), help="Output folder."),
           seed: int = typer.Option(None, help="Override every scenario's seed."),
-          rerun: str = typer.Option("off", help="Rerun recordings: save, spawn or off."),
-          scenario: Path = typer.Option(None, help="Study one scenario file instead (with "
-                                                   "--vary)."),
-          vary: list[str] = typer.Option([], help="KEY=V1,V2,...: the one key the study "
-                                                  "varies, e.g. calibration.n_points=4,9,20."),
-          set_: list[str] = typer.Option([], "--set", help="KEY=VALUE fixed for the study or "
-                                                          "the --alpha runs (repeatable)."),
-          repeats: int = typer.Option(1, help="Seeds per value (seed, seed + 1, ...).")):
-    """Seed 000's Table 1 by default: T1/T2 x S1-S3 x CC off/on x both eyes; then the report.
-    With --scenario and --vary: a study of one scenario (e.g. seed 001's error against the
-    number of calibration points), one run per value and seed, then study.md/png."""
+          rerun: str = typer.Option("off", help="Rerun recordings: save, spawn or off.")):
+    """Seed 000's Table 1: T1/T2 x S1-S3 x CC off/on x both eyes, then report.md."""
     from .registration.report import write_report
-    from .registration.sweep import SweepFilter, plan_runs, sweep as run_sweep
+    from .registration.sweep import plan_runs, sweep as run_sweep
 
-    if scenario is not None or vary:
-        _study(scenario, vary, set_, repeats, seed, out)
-        return
-
-    fig8 = alpha is not None
-    flt = SweepFilter(
-        _choices(trajectory or ("T1" if fig8 else "T1,T2"), ("T1", "T2"), "--trajectory"),
-        _choices(spacing or ("S1" if fig8 else "S1,S2,S3"), ("S1", "S2", "S3"), "--spacing"),
-        _choices(eye or ("model_eye" if fig8 else ",".join(EYES)), EYES, "--eye"),
-        tuple(v == "on" for v in _choices(cc or ("off" if fig8 else "off,on"), ("off", "on"),
-                                          "--cc")))
-    if fig8:
-        _fig8(alpha, flt, seed, out, set_)
-        return
-    runs = plan_runs(flt, seed)
+    runs = plan_runs(_filter(trajectory, spacing, eye, cc), seed)
     mode = _rerun_mode(rerun)
     rows = _with_progress("sweep", len(runs),
                           lambda progress: run_sweep(runs, out, mode, progress=progress))
     _summary(rows, write_report(out))
+
+
+def _filter(trajectory: str, spacing: str, eye: str, cc: str):
+    from .registration.sweep import SweepFilter
+
+    return SweepFilter(
+        _choices(trajectory, ("T1", "T2"), "--trajectory"),
+        _choices(spacing, ("S1", "S2", "S3"), "--spacing"),
+        _choices(eye, EYES, "--eye"),
+        tuple(v == "on" for v in _choices(cc, ("off", "on"), "--cc")))
+
+
+@app.command()
+def study(scenario: Path = typer.Option(..., help="The scenario file to study."),
+          vary: list[str] = typer.Option(..., help="KEY=V1,V2,...: the one key the study "
+                                                   "varies, e.g. calibration.n_points=4,9,20."),
+          set_: list[str] = typer.Option([], "--set", help="KEY=VALUE fixed for every run "
+                                                          "(repeatable)."),
+          repeats: int = typer.Option(1, help="Seeds per value (seed, seed + 1, ...)."),
+          seed: int = typer.Option(None, help="Override the scenario's seed."),
+          out: Path = typer.Option(Path("runs/study"), help="Output folder.")):
+    """One scenario, one key varied over values (and seeds): study.csv, study.md, study.png
+    (e.g. seed 001's target error against the number of calibration points)."""
+    from .schema import load
+    from .study import apply_sets, parse_assignment, plan_study, run_study, write_study_report
+
+    if len(vary) > 1:
+        raise typer.BadParameter(f"a study varies one key, got {len(vary)}: {', '.join(vary)}; "
+                                 "fix the others with --set KEY=VALUE or run one study per key",
+                                 param_hint="--vary")
+    scn = load(scenario)
+    if seed is not None:
+        scn = scn.model_copy(update={"seed": seed})
+    scn = apply_sets(scn, set_)
+    key, values = parse_assignment(vary[0], many=True)
+    runs = plan_study(scn, key, values, repeats)              # every scenario checked first
+    rows = _with_progress("study", len(runs),
+                          lambda progress: run_study(runs, key, out, progress=progress))
+    _summary(rows, write_study_report(out, rows, key))
+
+
+@app.command()
+def fig8(alpha: str = typer.Option("2,0.0003,0.00005", help="CPD alphas per µm², "
+                                   "comma-separated; a bracketed x,y,z triple is per axis."),
+         trajectory: str = typer.Option("T1", help="Trajectories, comma-separated."),
+         spacing: str = typer.Option("S1", help="Spacings, comma-separated."),
+         eye: str = typer.Option("model_eye", help="Eyes, comma-separated."),
+         cc: str = typer.Option("off", help="CC under CPD: off or on (one value)."),
+         set_: list[str] = typer.Option([], "--set", help="KEY=VALUE fixed for every run "
+                                                         "(repeatable)."),
+         seed: int = typer.Option(None, help="Override every scenario's seed."),
+         out: Path = typer.Option(Path("runs/fig8"), help="Output folder.")):
+    """Seed 000's Fig. 8: nonrigid CPD over alpha beside CC + ICP; alpha.md and a slice
+    through the fovea per run."""
+    from .registration.fig8 import plan_alpha, run_alpha, write_alpha_report
+    from .registration.sweep import shipped
+    from .study import apply_sets, parse_assignment
+
+    _, alphas = parse_assignment(f"alpha={alpha}", many=True)
+    flt = _filter(trajectory, spacing, eye, cc)
+    if len(flt.cc) != 1:
+        raise typer.BadParameter("expected --cc off or --cc on (one value)", param_hint="--cc")
+    scenarios = [(stem, apply_sets(scn, set_)) for stem, scn in shipped(flt, seed)]
+    runs = plan_alpha(scenarios, alphas, flt.cc[0])                 # every value checked
+    rows = _with_progress("alpha", len(runs),
+                          lambda progress: run_alpha(runs, out, progress=progress))
+    _summary(rows, write_alpha_report(out, rows))
 
 
 def _with_progress(label: str, total: int, work):
@@ -206,46 +244,6 @@ def _with_progress(label: str, total: int, work):
 def _summary(rows: list[dict], report: Path) -> None:
     failed = sum(r["status"] != "ok" for r in rows)
     console.print(f"{len(rows)} runs, {failed} not ok; report: {report}")
-
-
-def _fig8(alpha: str, flt, seed: int | None, out: Path, fixed: list[str]) -> None:
-    from .registration.fig8 import plan_alpha, run_alpha, write_alpha_report
-    from .study import apply_sets, parse_assignment
-    from .registration.sweep import shipped
-
-    _, alphas = parse_assignment(f"alpha={alpha}", many=True)
-    if len(flt.cc) != 1:
-        raise typer.BadParameter("with --alpha, expected --cc off or --cc on (one value)",
-                                 param_hint="--cc")
-    scenarios = [(stem, apply_sets(scn, fixed)) for stem, scn in shipped(flt, seed)]
-    runs = plan_alpha(scenarios, alphas, flt.cc[0])                 # every value checked
-    rows = _with_progress("alpha", len(runs),
-                          lambda progress: run_alpha(runs, out, progress=progress))
-    _summary(rows, write_alpha_report(out, rows))
-
-
-def _study(scenario: Path | None, vary: list[str], fixed: list[str], repeats: int,
-           seed: int | None, out: Path) -> None:
-    from .schema import load
-    from .study import apply_sets, parse_assignment, plan_study, run_study, write_study_report
-
-    if scenario is None or not vary:
-        raise typer.BadParameter("a study needs both --scenario FILE and --vary KEY=V1,V2,...",
-                                 param_hint="--scenario/--vary")
-    if len(vary) > 1:
-        raise typer.BadParameter(f"a study varies one key, got {len(vary)}: {', '.join(vary)}; "
-                                 "fix the others with --set KEY=VALUE or run one study per key",
-                                 param_hint="--vary")
-    vary = vary[0]
-    scn = load(scenario)
-    if seed is not None:
-        scn = scn.model_copy(update={"seed": seed})
-    scn = apply_sets(scn, fixed)
-    key, values = parse_assignment(vary, many=True)
-    runs = plan_study(scn, key, values, repeats)              # every scenario checked first
-    rows = _with_progress("study", len(runs),
-                          lambda progress: run_study(runs, key, out, progress=progress))
-    _summary(rows, write_study_report(out, rows, key))
 
 
 @app.command()
@@ -274,8 +272,6 @@ def demo(out: Path = typer.Option(Path("runs/demo"), help="Output folder for res
     console.print(f"wrote {path}")
 
 
-# seed 000, Results: radii by iiOCT, OCT before and after CC [mm]
-_SEED000_RADII = {"model_eye": (9.356, 20.6, 9.373), "porcine": (10.706, 28.8, 11.166)}
 _DEMO_ROWS = [("R iiOCT (mm)", "radius_iioct_mm", "{:.3f}", 0),
               ("R OCT before CC (mm)", "radius_oct_before_cc_mm", "{:.2f}", 1),
               ("R OCT after CC (mm)", "radius_oct_after_cc_mm", "{:.3f}", 2),
@@ -289,6 +285,9 @@ _DEMO_ROWS = [("R iiOCT (mm)", "radius_iioct_mm", "{:.3f}", 0),
 
 def _demo_table(rows: list[dict]) -> Table:
     """Figures down, eyes across, each beside seed 000's value where the paper has one."""
+    from .registration.report import reference_radii
+
+    radii = reference_radii()
     table = Table(title="seed-000 pipeline on analytic clouds")
     table.add_column("figure")
     for row in rows:
@@ -297,7 +296,7 @@ def _demo_table(rows: list[dict]) -> Table:
     for label, key, fmt, ref in _DEMO_ROWS:
         cells = []
         for row in rows:
-            paper = _SEED000_RADII.get(row["eye"])
+            paper = radii.get(row["eye"])
             cells += [fmt.format(row[key]), "" if ref is None or paper is None else str(paper[ref])]
         table.add_row(label, *cells)
     return table

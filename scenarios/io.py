@@ -35,10 +35,17 @@ def write_npz(path: Path, **arrays) -> Path:
     return atomic_write(path, buf.getvalue())
 
 
+def write_result(folder: Path, figures: dict, status: str = "ok") -> Path:
+    """A finished run's result.json: its figures (the resolved scenario among them) and
+    status; the one writer of a run's result."""
+    return write_json(Path(folder) / "result.json", figures | {"status": status})
+
+
 def write_failure(folder: Path, scn, exc: Exception) -> dict:
-    """A failed run's result.json (scenario, status, error); returns its row cells."""
+    """A failed run's result.json (scenario, seed, status, error); returns its row cells."""
     write_json(Path(folder) / "result.json", {"scenario": scn.model_dump(mode="json"),
-                                              "status": "failed", "error": str(exc)})
+                                              "seed": scn.seed, "status": "failed",
+                                              "error": str(exc)})
     return {"status": f"failed: {exc}"}
 
 

@@ -2,7 +2,7 @@
 in its own folder, one row per run in ``study.csv``, the figures against the value in
 ``study.md`` and ``study.png``. Seed 001's calibration studies are the examples:
 
-    eyesim sweep --scenario scenarios/files/calibration/board.toml \\
+    eyesim study --scenario scenarios/files/calibration/board.toml \\
         --vary calibration.n_points=4,6,9,12,16,20 --repeats 3
     ... --vary tips.manual_noise_um=0,4,8,16,32
     ... --vary scanner.scan_length_mm=150,50,20,10     (fan distortion: sag X^2 / 2L)
@@ -20,11 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from octreg import OctregError
-
-from .registration.acquire import Acquirer
-from .io import write_csv, write_failure, write_json
+from .batch import Planned, run_plan
+from .calibration.execute import executor as calibration_executor
 from .errors import ScenarioError
+from .registration.execute import executor as registration_executor
 from .schema import parse
 
 CALIBRATION_FIGURES = ("mean_l2_um_manual", "mean_l2_um_automatic", "mean_l2_um_true",
@@ -90,16 +89,17 @@ def apply_sets(scn, texts: list[str]):
     return with_values(scn, {key: value for key, (value,) in pairs}) if pairs else scn
 
 
-def plan_study(scn, key: str, values: list, repeats: int) -> list[tuple[str, object, int, object]]:
-    """(run name, value, seed, scenario) for every value and seed scn.seed + 0..repeats-1."""
+def plan_study(scn, key: str, values: list, repeats: int) -> list[Planned]:
+    """Every value and seed scn.seed + 0..repeats-1, labelled for study.csv."""
     if repeats < 1:
         raise ScenarioError(f"--repeats: expected an integer >= 1, got {repeats}")
     runs = []
     for value in values:
         changed = with_value(scn, key, value)
         for seed in range(scn.seed, scn.seed + repeats):
-            runs.append((f"{key}={_tag(value)}_seed{seed}", value, seed,
-                         changed.model_copy(update={"seed": seed})))
+            name = f"{key}={_tag(value)}_seed{seed}"
+            runs.append(Planned(name, changed.model_copy(update={"seed": seed}),
+                                {"run": name, "key": key, "value": value, "seed": seed}))
     return runs
 
 
@@ -107,42 +107,19 @@ def _tag(value) -> str:
     return str(value).replace("/", "_").replace(" ", "")
 
 
-def run_study(runs, key: str, out: Path, progress: Callable[[int, str], None] = lambda i, n: None
-              ) -> list[dict]:
+def run_study(runs: list[Planned], key: str, out: Path,
+              progress: Callable[[int, str], None] = lambda i, n: None) -> list[dict]:
     """Run every planned run; write out/<run>/result.json and out/study.csv; return rows.
     Registration runs share one Acquirer: a value that leaves the acquisition alone (an ICP
     or CPD setting) reuses the scene, the OCT volume and the iiOCT scans."""
-    out = Path(out)
-    acquirer, rows = Acquirer(), []
-    for i, (name, value, seed, scn) in enumerate(runs):
-        progress(i, name)
-        rows.append({"run": name, "key": key, "value": value, "seed": seed}
-                    | _one(scn, out / name, acquirer))
-        write_csv(out / "study.csv", rows)
-    return rows
+    kind = runs[0].scenario.kind if runs else "registration"
+    figures = CALIBRATION_FIGURES if kind == "calibration" else REGISTRATION_FIGURES
+    columns = ("run", "key", "value", "seed", "status") + figures
+    return run_plan(runs, out, _executor(kind), "study.csv", columns, progress=progress)
 
 
-def _one(scn, folder: Path, acquirer: Acquirer) -> dict:
-    try:
-        figures = _figures(scn, folder, acquirer)
-    except OctregError as exc:
-        return write_failure(folder, scn, exc)
-    write_json(folder / "result.json", figures | {"status": "ok"})
-    keys = CALIBRATION_FIGURES if scn.kind == "calibration" else REGISTRATION_FIGURES
-    return {"status": "ok"} | {k: figures.get(k, float("nan")) for k in keys}
-
-
-def _figures(scn, folder: Path, acquirer: Acquirer) -> dict:
-    if scn.kind == "calibration":
-        from .calibration.report import save_run
-        from .calibration.runner import run_calibration
-
-        output = run_calibration(scn)
-        save_run(folder, output)
-        return output.figures
-    from .registration.runner import run
-
-    return run(scn, acquirer).figures
+def _executor(kind: str):
+    return calibration_executor() if kind == "calibration" else registration_executor()
 
 
 def summarise(rows: list[dict]) -> list[dict]:

@@ -5,7 +5,8 @@ spherical-cap meshes.
 All geoms live in one static body ``eye`` whose frame is the eye frame of ``sim.eye``. Nothing
 collides (contype = conaffinity = 0); rays select geoms by group. Geom groups of every scene:
 0 floor and scenery, 1 ``GROUP_RETINA`` (retina and wires: what OCT and iiOCT see),
-2 ``GROUP_OPTICS`` (refracting surfaces), 3 instruments, 4 robot links, 5 fixtures. Meshes are built in memory each time; nothing is read from or written to disk.
+2 ``GROUP_OPTICS`` (refracting surfaces), 3 instruments, 4 robot links, 5 fixtures. Meshes are
+built in memory each time; nothing is read from or written to disk.
 """
 
 from __future__ import annotations

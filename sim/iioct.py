@@ -129,7 +129,8 @@ def render_mscan(distance: np.ndarray, cos_incidence: np.ndarray, rng: np.random
     """(T, n_pixels) uint8 A-scans for true distances (T,) [m] (NaN: nothing in range)."""
     measured = distance * spec.medium_index / spec.assumed_index
     measured = measured + rng.normal(scale=spec.distance_noise, size=len(distance))
-    amplitude = np.exp(-(measured / spec.rolloff_distance) ** 2) * cos_incidence ** spec.incidence_exponent
+    amplitude = (np.exp(-(measured / spec.rolloff_distance) ** 2)
+                 * cos_incidence ** spec.incidence_exponent)
     amplitude = np.where(np.isfinite(measured), amplitude, 0.0)
     gain = spec.threshold / spec.detection_amplitude           # strong surfaces saturate
     noise = rng.standard_normal((len(distance), spec.n_pixels), dtype=np.float32)

@@ -24,7 +24,12 @@ import numpy as np
 import pinocchio as pin
 from dm_control import mjcf
 
-from .errors import ConfigurationError, SimError, UnknownNameError, UnreachableTargetError
+from .errors import (
+    ConfigurationError,
+    SimError,
+    UnknownNameError,
+    UnreachableTargetError,
+)
 
 
 @dataclass(frozen=True)

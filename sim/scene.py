@@ -16,8 +16,8 @@ import numpy as np
 from dm_control import mjcf
 
 from .eye import EyeSpec
-from .frames import apply as _apply, as_transform, quat_wxyz as _quat
 from .eye_model import EyeTruth, eye_mjcf, eye_truth
+from .frames import apply, as_transform, quat_wxyz
 from .robots import robot_spec
 from .robots.base import Rig, compose
 from .robots.rcm4dof import base_pose
@@ -63,8 +63,8 @@ def build_scene(spec: EyeSpec, robot: str, instrument: str | None = None,
                    else as_transform(T_world_eye, "T_world_eye"))
     root = scene_root()
     eye_frame = root.worldbody.attach(eye_mjcf(spec, closed_sky))
-    eye_frame.pos, eye_frame.quat = T_world_eye[:3, 3], _quat(T_world_eye[:3, :3])
-    rcm = _apply(T_world_eye, sclerotomy(spec)) if robot == "rcm4dof" else None
+    eye_frame.pos, eye_frame.quat = T_world_eye[:3, 3], quat_wxyz(T_world_eye[:3, :3])
+    rcm = apply(T_world_eye, sclerotomy(spec)) if robot == "rcm4dof" else None
     T_world_base = _base_pose(rspec, instrument, spec, T_world_eye, rcm)
     comp = compose(rspec, instrument, T_world_base)
     root.worldbody.attach(comp.mjcf_model)
@@ -96,7 +96,7 @@ def _default_eye_pose() -> np.ndarray:
 def _base_pose(rspec, instrument, spec: EyeSpec, T_world_eye, rcm) -> np.ndarray:
     """Robot base pose: RCM at the sclerotomy aimed at the fovea, or SHER's home tip above
     the fovea at SHER_STANDOFF."""
-    fovea = _apply(T_world_eye, np.array([0.0, 0.0, -spec.radius]))
+    fovea = apply(T_world_eye, np.array([0.0, 0.0, -spec.radius]))
     if rcm is not None:
         return base_pose(rcm, fovea - rcm)
     home_tip = Rig(rspec, instrument).kin.tip(np.asarray(rspec.home))[0]
@@ -106,5 +106,5 @@ def _base_pose(rspec, instrument, spec: EyeSpec, T_world_eye, rcm) -> np.ndarray
 
 
 def _world_truth(t: EyeTruth, T: np.ndarray) -> EyeTruth:
-    return EyeTruth(_apply(T, t.fovea), _apply(T, t.onh), _apply(T, t.fiducials),
-                    _apply(T, t.sphere_center), t.radius)
+    return EyeTruth(apply(T, t.fovea), apply(T, t.onh), apply(T, t.fiducials),
+                    apply(T, t.sphere_center), t.radius)

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .frames import apply as _apply
 from .eye import EyeSpec
+from .frames import apply as _apply
 from .oct.fan import PIVOT_DISTANCE, display_from_eye, eye_from_display_grid
 
 

@@ -1,10 +1,10 @@
 """Fig. 8 of seed 000: nonrigid CPD in place of curvature correction, swept over the coherence
 alpha, beside CC + ICP on the same acquisition.
 
-    eyesim sweep --alpha 2,0.0003,0.00005                 (Fig. 8: model eye T1 S1, CC off)
-    eyesim sweep --alpha 2,0.0003,0.00005,[2,2,0.0003] --eye model_eye,porcine
+    eyesim fig8 --alpha 2,0.0003,0.00005                  (Fig. 8: model eye T1 S1, CC off)
+    eyesim fig8 --alpha 2,0.0003,0.00005,[2,2,0.0003] --eye model_eye,porcine
 
-alpha is per µm² as in ``scenarios.schema.CpdSection``; a [x, y, z] value is the
+alpha is per µm² as in ``scenarios.registration.schema.CpdSection``; a [x, y, z] value is the
 lateral-penalised variant (large x, y: the nodes may move only in depth). Every run's figures
 go to ``alpha.csv``; ``alpha.md`` shows MFME, CD and true TRE per alpha, the curvature left
 (sphere radius of the registered cloud), the share of points left behind and the
@@ -20,66 +20,47 @@ from pathlib import Path
 
 import numpy as np
 
-from octreg import OctregError
-
-from .acquire import Acquirer
-from ..io import write_csv, write_failure, write_json, write_npz
-from .report import fmt_number
-from .figure import fovea_slice, plot_slice
-from .runner import run
+from ..batch import Planned, run_plan
 from ..study import with_value, with_values
+from .execute import executor
+from .figure import plot_slice
+from .report import fmt_number
 
 COLUMNS = ("mfme_um", "cd_um", "tre_um", "radius_registered_mm", "left_behind_share")
+TABLE = ("run", "scenario", "method", "cc", "alpha_per_um2", "status") + COLUMNS + (
+    "jump_um_p99", "t_register_s")
 
 
-def plan_alpha(scenarios: list[tuple[str, object]], alphas: list, cc: bool):
-    """(run name, scenario name, alpha or None for the CC + ICP baseline, scenario) per
-    scenario: the baseline first, then CPD at every alpha with CC on or off."""
+def plan_alpha(scenarios: list[tuple[str, object]], alphas: list, cc: bool) -> list[Planned]:
+    """Per scenario: the CC + ICP baseline first, then CPD at every alpha with CC on or off;
+    labelled for alpha.csv."""
     runs = []
     for stem, scn in scenarios:
         base = with_values(scn, {"pipeline.method": "icp",
                                  "pipeline.curvature_correction": True})
-        runs.append((f"{stem}_cc_icp", stem, None, base))
+        runs.append(_planned(f"{stem}_cc_icp", stem, None, base))
         cpd = with_values(scn, {"pipeline.method": "cpd", "pipeline.curvature_correction": cc})
         for a in alphas:
             checked = with_value(cpd, "pipeline.cpd.alpha_per_um2", a)
-            runs.append((f"{stem}_cpd_alpha{_tag(a)}{'_cc' if cc else ''}", stem, a, checked))
+            runs.append(_planned(f"{stem}_cpd_alpha{_tag(a)}{'_cc' if cc else ''}", stem, a,
+                                 checked))
     return runs
+
+
+def _planned(name: str, stem: str, alpha, scn) -> Planned:
+    return Planned(name, scn, {"run": name, "scenario": stem, "method": scn.pipeline.method,
+                               "cc": scn.pipeline.curvature_correction,
+                               "alpha_per_um2": "" if alpha is None else _tag(alpha)})
 
 
 def _tag(a) -> str:
     return "x".join(f"{v:g}" for v in a) if isinstance(a, (list, tuple)) else f"{a:g}"
 
 
-def run_alpha(runs, out: Path, progress: Callable[[int, str], None] = lambda i, n: None
-              ) -> list[dict]:
+def run_alpha(runs: list[Planned], out: Path,
+              progress: Callable[[int, str], None] = lambda i, n: None) -> list[dict]:
     """Every run (sharing one Acquirer: one simulation per scenario); rows to alpha.csv."""
-    out, acquirer, rows = Path(out), Acquirer(), []
-    for i, (name, stem, alpha, scn) in enumerate(runs):
-        progress(i, name)
-        rows.append({"run": name, "scenario": stem, "method": scn.pipeline.method,
-                     "cc": scn.pipeline.curvature_correction,
-                     "alpha_per_um2": "" if alpha is None else _tag(alpha)}
-                    | _one(scn, out / name, acquirer))
-        write_csv(out / "alpha.csv", rows)
-    return rows
-
-
-def _one(scn, folder: Path, acquirer: Acquirer) -> dict:
-    try:
-        output = run(scn, acquirer)
-    except OctregError as exc:
-        return write_failure(folder, scn, exc)
-    f = output.figures
-    write_json(folder / "result.json", f | {"status": "ok"})
-    fovea = output.result.landmarks_registered.fovea
-    write_npz(folder / "slice.npz", **fovea_slice(output.result.registered,
-                                                   output.target_points, fovea))
-    cpd = f.get("cpd") or {}
-    t = f["timings_s"]
-    return ({"status": "ok"} | {k: f[k] for k in COLUMNS}
-            | {"jump_um_p99": cpd.get("jump_um_p99", float("nan")),
-               "t_register_s": t.get("cpd", t.get("icp", float("nan")))})
+    return run_plan(runs, out, executor(), "alpha.csv", TABLE, progress=progress)
 
 
 def write_alpha_report(folder: Path, rows: list[dict]) -> Path:

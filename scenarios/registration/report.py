@@ -29,6 +29,16 @@ def reference_table1() -> dict[tuple[str, str, str], dict[str, float]]:
             for r in rows}
 
 
+RADII_KEYS = ("radius_iioct_mm", "radius_oct_before_cc_mm", "radius_oct_after_cc_mm")
+
+
+def reference_radii() -> dict[str, tuple[float, float, float]]:
+    """Seed 000's sphere radii per eye [mm]: by iiOCT, by OCT before and after CC."""
+    text = files("scenarios").joinpath("reference/seed000_radii.csv").read_text()
+    return {r["eye"]: tuple(float(r[k]) for k in RADII_KEYS)
+            for r in csv.DictReader(text.splitlines())}
+
+
 def read_rows(path: Path) -> list[dict]:
     """Rows of a sweep table; numeric cells as float, empty cells as NaN."""
     with open(path, newline="") as fh:
@@ -155,13 +165,13 @@ def _write_table1_csv(path: Path, rows: list[dict]) -> None:
 
 def radii_markdown(rows: list[dict]) -> str:
     """Sphere radii per eye (mean over runs) beside seed 000's."""
-    paper = {"model_eye": (9.356, 20.6, 9.373), "porcine": (10.706, 28.8, 11.166)}
+    paper = reference_radii()
     lines = ["| eye | R iiOCT mm | R OCT before CC mm | R OCT after CC mm |", "|---|---|---|---|"]
     for eye in sorted({r["eye"] for r in rows}):
         sel = [r for r in rows if r["eye"] == eye and r["status"] == "ok"]
         cc = [r for r in sel if _is_cc(r)]
         vals = [np.nanmean([r[k] for r in (cc if "after" in k else sel)]) if sel else np.nan
-                for k in ("radius_iioct_mm", "radius_oct_before_cc_mm", "radius_oct_after_cc_mm")]
+                for k in RADII_KEYS]
         ref = paper.get(eye, (np.nan,) * 3)
         lines.append(f"| {eye} | " + " | ".join(f"{v:.3f} / {p}" for v, p in zip(vals, ref)) + " |")
     return "\n".join(lines)

@@ -30,7 +30,13 @@ from ..oct.spec import ScannerSpec
 from ..oct.trace import refract
 from ..oct.truth import OctTruth
 from ..oct.volume import KIND_METAL, KIND_TISSUE, N_RETINA, fill
-from .scene import GROUP_FIXTURES, GROUP_INSTRUMENTS, VISIBLE_GROUPS, CalibScene, move_to
+from .scene import (
+    GROUP_FIXTURES,
+    GROUP_INSTRUMENTS,
+    VISIBLE_GROUPS,
+    CalibScene,
+    move_to,
+)
 
 OCCLUDERS = (GROUP_INSTRUMENTS, GROUP_FIXTURES)      # what can hide the retina from the OCT
 

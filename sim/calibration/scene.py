@@ -34,7 +34,7 @@ from dm_control import mjcf
 
 from ..errors import OctError, UnknownNameError
 from ..eye_model import GROUP_RETINA, add_mesh
-from ..frames import apply as _apply, quat_wxyz as _quat
+from ..frames import apply, quat_wxyz
 from ..motion import ServoResult, servo_to
 from ..oct.spec import ScannerSpec, check_fields
 from ..robots import sher
@@ -118,12 +118,12 @@ class CalibScene:
         """(3,) world position of the centre of the imaged volume [m]."""
         extent = np.array([self.scanner.field[0], self.scanner.depth_range,
                            self.scanner.field[1]])
-        return _apply(self.T_world_oct, 0.5 * extent)
+        return apply(self.T_world_oct, 0.5 * extent)
 
     @property
     def holes_world(self) -> np.ndarray:
         """(K, 3) board hole centres on its top surface, world frame [m]."""
-        return _apply(self.T_world_target, self.holes_target)
+        return apply(self.T_world_target, self.holes_target)
 
     @property
     def n_tissue(self) -> float | None:
@@ -164,12 +164,12 @@ def build_calibration_scene(target: str = "board", spec: CalibSceneSpec | None =
     T_world_target = _target_pose(spec)
     scanner = calibration_scanner(spec, **scanner_overrides)
     q_home = np.array([0.0, 0.0, 0.0, TOOL_ROLL, spec.tool_tilt])
-    centre = _apply(scanner.T_world_scanner @ scanner.T_scanner_oct(scanner.zero_delay),
-                    0.5 * np.array([scanner.field[0], scanner.depth_range, scanner.field[1]]))
+    centre = apply(scanner.T_world_scanner @ scanner.T_scanner_oct(scanner.zero_delay),
+                   0.5 * np.array([scanner.field[0], scanner.depth_range, scanner.field[1]]))
     T_world_base = _base_pose(spec, q_home, centre)
     root = scene_root("eyesim_calibration")
     frame = root.worldbody.attach(_target_mjcf(target, spec))
-    frame.pos, frame.quat = T_world_target[:3, 3], _quat(T_world_target[:3, :3])
+    frame.pos, frame.quat = T_world_target[:3, 3], quat_wxyz(T_world_target[:3, :3])
     root.worldbody.attach(compose(sher.SPEC, "needle", T_world_base).mjcf_model)
     model = mujoco.MjModel.from_xml_string(root.to_xml_string(), root.get_assets())
     rig = Rig(sher.SPEC, "needle", T_world_base, model=model, prefix=_PREFIX)

@@ -10,10 +10,23 @@
 """
 
 from ..errors import OctError
-from .cast import NORMALS, EmbreeCaster, MujocoCaster, embree_caster, find_geom, ray_capsule
+from .cast import (
+    NORMALS,
+    EmbreeCaster,
+    MujocoCaster,
+    embree_caster,
+    find_geom,
+    ray_capsule,
+)
 from .cscan import ENGINES, CScan, cast_beams, render_cscan
-from .spec import (SCAN_LAWS, SCANNER_PIVOT_DISTANCE, ScannerSpec, paraxial_pivot, replace,
-                   scanner_for_eye)
+from .spec import (
+    SCAN_LAWS,
+    SCANNER_PIVOT_DISTANCE,
+    ScannerSpec,
+    paraxial_pivot,
+    replace,
+    scanner_for_eye,
+)
 from .trace import Traced, refract, trace
 from .truth import OctTruth
 from .volume import SURFACE_THRESHOLD, threshold_margins

@@ -2,8 +2,16 @@
 
 from ..errors import UnknownNameError
 from . import rcm4dof, sher
-from .base import (INSTRUMENTS, Composition, Encoder, Rig, RobotSpec, compose,
-                   instrument_path, read_encoders)
+from .base import (
+    INSTRUMENTS,
+    Composition,
+    Encoder,
+    Rig,
+    RobotSpec,
+    compose,
+    instrument_path,
+    read_encoders,
+)
 
 ROBOTS = {"sher": sher.SPEC, "rcm4dof": rcm4dof.SPEC}
 

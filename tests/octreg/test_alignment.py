@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from analytic import apply, grid_xy, rigid, rotation_angle_deg
-from octreg import Landmarks, MissingLandmarkError, OctregError, fit_sphere, initial_alignment
+from octreg import (InvalidCloudError, Landmarks, MissingLandmarkError, OctregError, fit_sphere,
+                    initial_alignment)
 from octreg.alignment import rotation_between, signed_angle_about
 from sim.eye import model_eye
 
@@ -53,6 +54,10 @@ def test_missing_landmarks_raise():
         Landmarks(lm.fovea, [np.nan, 0.0, 0.0])
     with pytest.raises(MissingLandmarkError, match="fovea"):
         Landmarks(None, lm.onh)
+    with pytest.raises(InvalidCloudError, match="sphere_tgt"):
+        initial_alignment(tgt, lm, lm, s, s.center)
+    with pytest.raises(InvalidCloudError, match="4x4"):
+        lm.transformed(np.eye(3))
 
 
 def test_onh_on_the_visual_axis_raises():

@@ -4,7 +4,8 @@ from scipy.spatial.transform import Rotation
 
 from octreg.calibration import (AffineMap, InvalidModelError, calibration_positions,
                                 fit_affine_lm)
-from octreg.errors import DegenerateFitError, InvalidCloudError, OctregError, TooFewPointsError
+from octreg.errors import (ConfigurationError, DegenerateFitError, InvalidCloudError, OctregError,
+                           TooFewPointsError)
 
 VOXEL = np.array([3e-3 / 512, 3e-3 / 1024, 3e-3 / 512])      # seed 001 [m]
 LOWER, UPPER = np.array([0.2e-3, 2.0e-3, 0.2e-3]), np.array([2.8e-3, 2.5e-3, 2.8e-3])
@@ -129,10 +130,18 @@ def test_calibration_positions_errors():
     rng = np.random.default_rng(0)
     with pytest.raises(TooFewPointsError, match="n >= 4"):
         calibration_positions(3, LOWER, UPPER, rng)
-    with pytest.raises(DegenerateFitError, match="lower < upper"):
+    with pytest.raises(ConfigurationError, match="lower < upper"):
         calibration_positions(9, LOWER, LOWER, rng)
-    with pytest.raises(InvalidCloudError, match="Generator"):
+    with pytest.raises(ConfigurationError, match="Generator"):
         calibration_positions(9, LOWER, UPPER, 0)
+    with pytest.raises(ConfigurationError, match="expected an integer"):
+        calibration_positions(9.0, LOWER, UPPER, rng)
+    with pytest.raises(ConfigurationError, match="min_spread"):
+        calibration_positions(9, LOWER, UPPER, rng, min_spread="0.1")
+    with pytest.raises(ConfigurationError, match="max_tries"):
+        calibration_positions(9, LOWER, UPPER, rng, max_tries=0)
+    with pytest.raises(ConfigurationError, match="corners"):
+        calibration_positions(9, "a", UPPER, rng)
     with pytest.raises(DegenerateFitError, match="spread"):
         calibration_positions(4, LOWER, UPPER, rng, min_spread=0.5, max_tries=5)
 
@@ -166,6 +175,7 @@ def test_fit_errors():
     with pytest.raises(InvalidModelError, match="similarity"):
         fit_affine_lm(x, y, model="rigid")
     assert issubclass(InvalidModelError, OctregError)
+    assert issubclass(InvalidModelError, ConfigurationError)
     singular = AffineMap(A=np.diag([1.0, 1.0, 0.0]), t=np.zeros(3), model="affine",
                          residuals=np.zeros((1, 3)), rmse=0.0)
     with pytest.raises(DegenerateFitError, match="invertible"):

@@ -1,13 +1,16 @@
 """octreg.cpd: nonrigid CPD against pycpd, closed-form cases, displacement transfer, voxel
 downsampling and every error path."""
 
+import inspect
+
 import numpy as np
 import pytest
 
 import octreg._cpd_estep as estep
 import octreg.cpd as cpd
-from octreg.cpd import cpd_nonrigid, transfer_displacements, voxel_downsample
-from octreg.errors import DegenerateFitError, InvalidCloudError, OctregError, TooFewPointsError
+from octreg.cpd import CPDConfig, cpd_nonrigid, transfer_displacements, voxel_downsample
+from octreg.errors import (ConfigurationError, DegenerateFitError, InvalidCloudError, OctregError,
+                           TooFewPointsError)
 
 R_EYE, R_OCT = 9.356e-3, 20.6e-3      # iiOCT sphere; the flattened OCT before CC (seed 000)
 
@@ -179,8 +182,29 @@ def test_cpd_rejects_bad_clouds(src, tgt, error):
 def test_cpd_rejects_bad_parameters(clouds, kwargs):
     src, tgt = clouds
     args = dict(alpha=300.0, beta=2e-3) | kwargs
-    with pytest.raises(OctregError, match="expected"):
+    with pytest.raises(ConfigurationError, match="expected"):
         cpd_nonrigid(src, tgt, **args)
+    with pytest.raises(ConfigurationError, match="expected"):
+        CPDConfig(**args)
+
+
+@pytest.mark.parametrize("kwargs", [dict(spacing=0.0), dict(spacing="300e-6"),
+                                    dict(neighbours=0), dict(neighbours=4.0)])
+def test_cpd_config_rejects_bad_settings(kwargs):
+    with pytest.raises(ConfigurationError, match="expected"):
+        CPDConfig(**kwargs)
+
+
+def test_cpd_defaults_are_seed_000s_per_um_reading_and_defined_once():
+    """alpha 0.0003 µm^-2 = 3e8 m^-2, beta 2 µm (docs/notes.md#cpd-units); the functions'
+    keyword defaults are CPDConfig's."""
+    cfg = CPDConfig()
+    assert (cfg.alpha, cfg.beta, cfg.spacing, cfg.neighbours) == (3e8, 2e-6, 300e-6, 4)
+    params = inspect.signature(cpd_nonrigid).parameters
+    assert all(params[name].default == getattr(cfg, name)
+               for name in ("max_iterations", "tolerance", "w"))
+    assert inspect.signature(voxel_downsample).parameters["spacing"].default == cfg.spacing
+    assert inspect.signature(transfer_displacements).parameters["k"].default == cfg.neighbours
 
 
 @pytest.mark.parametrize("dense, sparse, disp, k", [

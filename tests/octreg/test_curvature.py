@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from analytic import cap, gaussian_pit, grid_xy
-from octreg import (OctregError, RegistrationFailedError, correct_curvature, fit_sphere,
-                    target_sphere_center)
+from octreg import (ConfigurationError, InvalidCloudError, OctregError, RegistrationFailedError,
+                    correct_curvature, fit_sphere, target_sphere_center)
 from sim.eye import model_eye
 from sim.oct.fan import eye_from_display_grid
 
@@ -81,11 +81,19 @@ def test_line_missing_the_target_sphere_raises():
         correct_curvature(p, s, 2e-3, s.center - [0, 0, s.radius])
 
 
-@pytest.mark.parametrize("radius", [0.0, -1e-3, np.nan])
+@pytest.mark.parametrize("radius", [0.0, -1e-3, np.nan, "9e-3", None])
 def test_bad_target_radius_raises(radius):
     p, i = _apparent_cap()
-    with pytest.raises(OctregError, match="target_radius"):
+    with pytest.raises(ConfigurationError, match="target_radius"):
         correct_curvature(p, fit_sphere(p), radius, p[i])
+    with pytest.raises(ConfigurationError, match="target_radius"):
+        target_sphere_center(fit_sphere(p), radius, p[i])
+
+
+def test_a_sphere_that_is_no_sphere_raises():
+    p, i = _apparent_cap()
+    with pytest.raises(InvalidCloudError, match="sphere_src: expected an octreg.Sphere"):
+        correct_curvature(p, None, R_IIOCT, p[i])
 
 
 def test_fovea_missing_or_at_centre_raises():

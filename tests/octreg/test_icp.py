@@ -1,10 +1,13 @@
+import dataclasses
+import inspect
+
 import numpy as np
 import open3d as o3d
 import pytest
 
 from analytic import apply, cap, grid_xy, rigid, rotation_angle_deg
-from octreg import (InvalidCloudError, OctregError, RegistrationFailedError, TooFewPointsError,
-                    estimate_normals, icp_point_to_plane)
+from octreg import (ConfigurationError, ICPConfig, InvalidCloudError, RegistrationFailedError,
+                    TooFewPointsError, estimate_normals, icp_point_to_plane)
 from sim.eye import model_eye
 
 EYE = model_eye()
@@ -30,11 +33,12 @@ def _axis(v):
     return v / np.linalg.norm(v)
 
 
-def test_recovers_200um_2deg_within_2um_on_fiducials(eye_pair):
+@pytest.mark.parametrize("coarse_distance", [None, 640e-6])
+def test_recovers_200um_2deg_within_2um_on_fiducials(eye_pair, coarse_distance):
     tgt, src_true = eye_pair
     T_true = _about(FOVEA, np.deg2rad(2.0) * _axis([1, 2, 0.5]), 200e-6 * _axis([1, -1, 1]))
     src = apply(np.linalg.inv(T_true), src_true)            # T_true maps src onto tgt
-    res = icp_point_to_plane(src, tgt)
+    res = icp_point_to_plane(src, tgt, coarse_distance=coarse_distance)
     fid_tgt = EYE.surface(np.asarray(EYE.fiducials_xy))
     fid_src = apply(np.linalg.inv(T_true), fid_tgt)
     err = np.linalg.norm(apply(res.T, fid_src) - fid_tgt, axis=1)
@@ -104,17 +108,55 @@ def test_bad_clouds_raise(src, tgt, error):
         icp_point_to_plane(src, tgt)
 
 
-def test_bad_parameters_raise(eye_pair):
+def test_bad_transform_raises(eye_pair):
     tgt, src = eye_pair
     with pytest.raises(InvalidCloudError, match="4x4"):
         icp_point_to_plane(src, tgt, T_init=np.eye(3))
-    with pytest.raises(OctregError, match="max_distance"):
-        icp_point_to_plane(src, tgt, max_distance=0.0)
-    with pytest.raises(OctregError, match="coarse_distance"):
-        icp_point_to_plane(src, tgt, coarse_distance=1e-6)
+    with pytest.raises(InvalidCloudError, match="4x4"):
+        icp_point_to_plane(src, tgt, T_init="identity")
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(max_distance=0.0), "max_distance"), (dict(max_distance="20e-6"), "max_distance"),
+    (dict(max_distance=np.nan), "max_distance"), (dict(max_distance=-1e-6), "max_distance"),
+    (dict(coarse_distance=1e-6), "coarse_distance"),
+    (dict(coarse_distance=np.inf), "coarse_distance"),
+    (dict(max_iterations=0), "max_iterations"), (dict(max_iterations=2.5), "max_iterations"),
+    (dict(max_iterations="100"), "max_iterations"),
+    (dict(relative_rmse=-1e-6), "relative_rmse"),
+    (dict(relative_fitness=None), "relative_fitness"),
+    (dict(max_source_points=0), "max_source_points"),
+    (dict(normal_neighbours=2), "normal_neighbours"), (dict(min_motion=np.nan), "min_motion"),
+    (dict(on_failure="ignore"), "on_failure: expected one of"),
+])
+def test_bad_parameters_raise_configuration_errors(eye_pair, kwargs, match):
+    tgt, src = eye_pair
+    with pytest.raises(ConfigurationError, match=match):
+        icp_point_to_plane(src, tgt, **kwargs)
+    with pytest.raises(ConfigurationError, match=match):
+        ICPConfig(**kwargs)
+
+
+def test_defaults_are_seed_000s_and_defined_once():
+    """ICPConfig's field defaults are icp_point_to_plane's keyword defaults."""
+    signature = inspect.signature(icp_point_to_plane).parameters
+    for f in dataclasses.fields(ICPConfig):
+        assert signature[f.name].default == f.default, f.name
+    assert set(signature) - {f.name for f in dataclasses.fields(ICPConfig)} == \
+        {"src", "tgt", "T_init"}
+    cfg = ICPConfig()
+    assert (cfg.max_distance, cfg.max_iterations, cfg.relative_rmse, cfg.coarse_distance) == \
+        (20e-6, 100, 1e-6, None)
+    assert (cfg.normal_neighbours, cfg.on_failure) == (30, "raise")
 
 
 def test_far_apart_clouds_raise_instead_of_returning_identity(eye_pair):
     tgt, src = eye_pair
     with pytest.raises(RegistrationFailedError, match="correspondences"):
         icp_point_to_plane(src + [0.0, 0.0, 0.05], tgt)
+
+
+@pytest.mark.parametrize("neighbours", [2, 30.0, "30"])
+def test_estimate_normals_refuses_bad_neighbours(eye_pair, neighbours):
+    with pytest.raises(ConfigurationError, match="neighbours"):
+        estimate_normals(eye_pair[0], neighbours)

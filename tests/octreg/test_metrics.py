@@ -2,8 +2,9 @@ import numpy as np
 import pytest
 
 from analytic import apply, grid_xy, rigid
-from octreg import (InvalidCloudError, TooFewPointsError, chamfer_distance, crop_to_cylinder,
-                    mfme, nearest_distances, overlap_radius, target_registration_error)
+from octreg import (ConfigurationError, InvalidCloudError, TooFewPointsError, chamfer_distance,
+                    crop_to_cylinder, mfme, nearest_distances, overlap_radius,
+                    target_registration_error)
 from octreg.metrics import coverage_radius
 
 
@@ -73,6 +74,8 @@ def test_tre_of_a_known_transform():
     np.testing.assert_allclose(target_registration_error(T, p, apply(T, p)), 0.0, atol=1e-15)
     shifted = apply(T, p) + [0, 3e-6, 4e-6]
     np.testing.assert_allclose(target_registration_error(T, p, shifted), 5e-6)
+    np.testing.assert_allclose(target_registration_error(T_target_source=T, true_src=p,
+                                                         true_tgt=shifted), 5e-6)
 
 
 def test_nearest_distances():
@@ -91,7 +94,20 @@ def test_metric_errors():
         chamfer_distance(np.zeros((4, 3)), np.ones((4, 3)), crop_radius="auto")
     with pytest.raises(TooFewPointsError, match="within"):
         crop_to_cylinder(np.zeros((4, 3)), np.ones((4, 3)), 0.1, axis_xy=[5.0, 5.0])
-    with pytest.raises(InvalidCloudError, match="crop_radius"):
+    with pytest.raises(ConfigurationError, match="crop_radius"):
         crop_to_cylinder(np.zeros((4, 3)), np.zeros((4, 3)), -1.0, axis_xy=[0.0, 0.0])
     with pytest.raises(InvalidCloudError, match="matching"):
         target_registration_error(np.eye(4), np.zeros((2, 3)), np.zeros((3, 3)))
+    with pytest.raises(InvalidCloudError, match="T_target_source: expected a finite 4x4"):
+        target_registration_error(np.eye(3), np.zeros((2, 3)), np.zeros((2, 3)))
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(crop_radius="1e-3"), "crop_radius"), (dict(crop_radius=np.nan), "crop_radius"),
+    (dict(crop_radius=0.0), "crop_radius"), (dict(crop_radius=1e-3, axis_xy="centre"), "axis_xy"),
+    (dict(crop_radius="auto", cell=0.0), "cell"), (dict(crop_radius="auto", cell="1"), "cell"),
+])
+def test_bad_crop_settings_raise(kwargs, match):
+    a, b = _planes()
+    with pytest.raises(ConfigurationError, match=match):
+        chamfer_distance(a, b, **kwargs)

@@ -3,7 +3,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from octreg.errors import InvalidCloudError, OctregError
+from octreg.errors import ConfigurationError, InvalidCloudError, OctregError
 from octreg.needle import (NeedleNotFoundError, ThresholdTipDetector, TipDetection, TipDetector,
                            block_counts,
                            flat_layer_mask, locate_tip)
@@ -172,7 +172,7 @@ def test_interface_accepts_a_custom_detector():
 
     with pytest.raises(NeedleNotFoundError, match="inside the volume"):
         locate_tip(vol, FINE, Outside())
-    with pytest.raises(InvalidCloudError, match="TipDetector"):
+    with pytest.raises(ConfigurationError, match="TipDetector"):
         locate_tip(vol, FINE, object())
 
 
@@ -186,13 +186,13 @@ def test_input_errors():
         DETECTOR.detect(np.full((4, 4, 4), np.nan), FINE)
     with pytest.raises(InvalidCloudError, match="intensities"):
         DETECTOR.detect(vol.astype(bool), FINE)
-    with pytest.raises(InvalidCloudError, match="threshold"):
+    with pytest.raises(ConfigurationError, match="threshold"):
         ThresholdTipDetector(threshold=float("nan"))
-    with pytest.raises(InvalidCloudError, match="min_elongation"):
+    with pytest.raises(ConfigurationError, match="min_elongation"):
         ThresholdTipDetector(threshold=128, min_elongation=1.0)
-    with pytest.raises(InvalidCloudError, match="layer_window"):
+    with pytest.raises(ConfigurationError, match="layer_window"):
         ThresholdTipDetector(threshold=128, layer_window=-1.0)
-    with pytest.raises(InvalidCloudError, match=">= 5 A-scans"):
+    with pytest.raises(ConfigurationError, match=">= 5 A-scans"):
         ThresholdTipDetector(threshold=128, layer_window=10e-6).detect(vol, FINE)
 
 
@@ -228,9 +228,20 @@ def test_block_counts_against_a_reshaped_sum():
 
 
 def test_coarse_settings_are_checked():
-    with pytest.raises(InvalidCloudError, match="coarse_factor"):
+    with pytest.raises(ConfigurationError, match="coarse_factor"):
         ThresholdTipDetector(threshold=128, coarse_factor=0)
-    with pytest.raises(InvalidCloudError, match="coarse_factor"):
+    with pytest.raises(ConfigurationError, match="coarse_factor"):
         ThresholdTipDetector(threshold=128, coarse_factor=2.5)
-    with pytest.raises(InvalidCloudError, match="coarse_fill"):
+    with pytest.raises(ConfigurationError, match="coarse_fill"):
         ThresholdTipDetector(threshold=128, coarse_fill=1.5)
+
+
+@pytest.mark.parametrize("kwargs", [
+    dict(threshold="128"), dict(threshold=128, min_voxels="50"),
+    dict(threshold=128, min_elongation="3"), dict(threshold=128, layers="last"),
+    dict(threshold=128, remove_layers="no"), dict(threshold=128, coarse_factor="4"),
+    dict(threshold=128, shadow_band=None), dict(threshold=128, border_voxels=np.nan),
+])
+def test_settings_of_the_wrong_kind_are_refused(kwargs):
+    with pytest.raises(ConfigurationError, match="expected"):
+        ThresholdTipDetector(**kwargs)

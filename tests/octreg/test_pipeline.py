@@ -1,11 +1,15 @@
 import numpy as np
 import pytest
 
-from octreg import (InvalidCloudError, Landmarks, RegistrationConfig, SurfaceCloud, register)
+from octreg import (ConfigurationError, ICPConfig, InvalidCloudError, Landmarks,
+                    RegistrationConfig, SurfaceCloud, register)
 from sim.eye import preset
 from sim.synthetic import PairSettings, make_pair
 
 SETTINGS = PairSettings(iioct_spacing=100e-6, oct_grid=(256, 96))
+# the scenario layer's schedule (docs/notes.md#icp-coarse-schedule): without CC a lone 20 µm
+# stage finds too few correspondences on the model eye
+COARSE = ICPConfig(coarse_distance=80e-6, normal_neighbours=10, on_failure="keep")
 
 
 def _clouds(pair):
@@ -18,7 +22,7 @@ def _clouds(pair):
 def runs(request):
     pair = make_pair(preset(request.param), np.random.default_rng(7), SETTINGS)
     src, tgt = _clouds(pair)
-    return pair, {cc: register(src, tgt, RegistrationConfig(curvature_correction=cc))
+    return pair, {cc: register(src, tgt, RegistrationConfig(curvature_correction=cc, icp=COARSE))
                   for cc in (False, True)}
 
 
@@ -109,5 +113,24 @@ def test_cpd_coherence_decides_the_curvature(cpd_runs):
 
 
 def test_unknown_method_is_refused():
-    with pytest.raises(InvalidCloudError, match="method: expected one of"):
+    with pytest.raises(ConfigurationError, match="method: expected one of"):
         RegistrationConfig(method="bcpd")
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(chamfer_crop=-1e-3), "crop_radius"), (dict(chamfer_crop="all"), "crop_radius"),
+    (dict(curvature_correction="yes"), "curvature_correction"),
+    (dict(icp=dict(max_distance=20e-6)), "ICPConfig"), (dict(cpd=None), "CPDConfig"),
+])
+def test_bad_settings_are_refused(kwargs, match):
+    with pytest.raises(ConfigurationError, match=match):
+        RegistrationConfig(**kwargs)
+
+
+def test_register_refuses_bad_arguments():
+    cloud = SurfaceCloud(np.random.default_rng(0).normal(size=(20, 3)),
+                         Landmarks(np.zeros(3), np.ones(3)))
+    with pytest.raises(InvalidCloudError, match="SurfaceCloud"):
+        register(cloud.points, cloud)
+    with pytest.raises(ConfigurationError, match="RegistrationConfig"):
+        register(cloud, cloud, {"method": "icp"})

@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from octreg.errors import DegenerateFitError, InvalidCloudError, OctregError, TooFewPointsError
+from octreg.errors import (ConfigurationError, DegenerateFitError, InvalidCloudError, OctregError,
+                           TooFewPointsError)
 from octreg.refraction import (OCT_BEAM, TotalInternalReflectionError, dewarp, local_surface,
                                refract, snell_angle)
 
@@ -109,7 +110,7 @@ def test_local_surface_recovers_tilted_plane():
 
 def test_input_errors():
     surface, normal = np.zeros(3), np.array([0.0, -1.0, 0.0])
-    with pytest.raises(InvalidCloudError, match="refractive index"):
+    with pytest.raises(ConfigurationError, match="refractive index"):
         dewarp(np.ones((2, 3)), surface, normal, OCT_BEAM, 0.0, N_RETINA, 1.0)
     with pytest.raises(InvalidCloudError, match=r"\(3,\) or \(2, 3\)"):
         dewarp(np.ones((2, 3)), np.zeros((3, 3)), normal, OCT_BEAM, N_AIR, N_RETINA, 1.0)
@@ -126,5 +127,5 @@ def test_input_errors():
         local_surface(line, np.zeros((1, 3)), k=5)
     with pytest.raises(TooFewPointsError):
         local_surface(line[:4], np.zeros((1, 3)), k=5)
-    with pytest.raises(InvalidCloudError, match="k >= 3"):
+    with pytest.raises(ConfigurationError, match="k: expected an integer >= 3"):
         local_surface(line, np.zeros((1, 3)), k=2)

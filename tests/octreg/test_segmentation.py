@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from octreg import (R_ZUP_OCT, InvalidCloudError, cscan_surface, iioct_points, mscan_distances,
-                    to_zup)
+from octreg import (R_ZUP_OCT, ConfigurationError, InvalidCloudError, cscan_surface,
+                    iioct_points, mscan_distances, to_zup)
 
 
 def _volume():
@@ -56,7 +56,6 @@ def test_zup_frame_is_right_handed_and_flips_depth():
     lambda: cscan_surface(np.zeros((4, 4, 4)), (1, 1), 1),
     lambda: cscan_surface(np.zeros((4, 4, 4)), (1, 0, 1), 1),
     lambda: mscan_distances(np.zeros(5), 1e-6, 1),
-    lambda: mscan_distances(np.zeros((2, 5)), 0.0, 1),
     lambda: iioct_points(np.zeros((2, 3)), np.ones((3, 3)), np.ones(2)),
     lambda: iioct_points(np.zeros((2, 3)), np.zeros((2, 3)), np.ones(2)),
     lambda: iioct_points(np.zeros((2, 3)), np.ones((2, 3)), [1.0, np.nan]),
@@ -64,4 +63,16 @@ def test_zup_frame_is_right_handed_and_flips_depth():
 ])
 def test_bad_input_raises(call):
     with pytest.raises(InvalidCloudError, match="expected"):
+        call()
+
+
+@pytest.mark.parametrize("call", [
+    lambda: mscan_distances(np.zeros((2, 5)), 0.0, 1),
+    lambda: mscan_distances(np.zeros((2, 5)), "1e-6", 1),
+    lambda: mscan_distances(np.zeros((2, 5)), 1e-6, np.nan),
+    lambda: mscan_distances(np.zeros((2, 5)), 1e-6, 1, offset=None),
+    lambda: cscan_surface(np.zeros((4, 4, 4)), (1, 1, 1), "bright"),
+])
+def test_bad_settings_raise(call):
+    with pytest.raises(ConfigurationError, match="expected"):
         call()

@@ -4,7 +4,8 @@ from hypothesis import given, settings, strategies as st
 from scipy.optimize import least_squares
 
 from analytic import cap, gaussian_pit, grid_xy
-from octreg import DegenerateFitError, InvalidCloudError, TooFewPointsError, fit_sphere
+from octreg import (ConfigurationError, DegenerateFitError, InvalidCloudError, TooFewPointsError,
+                    fit_sphere)
 from sim.eye import model_eye
 
 R_MODEL = 9.356e-3
@@ -88,3 +89,11 @@ def test_nearly_planar_points_are_degenerate():
     p = np.column_stack([grid_xy(5e-3, 10), 1e-12 * np.arange(100) % 3e-12])
     with pytest.raises(DegenerateFitError):
         fit_sphere(p)
+
+
+@pytest.mark.parametrize("kwargs", [dict(robust="yes"), dict(max_iterations=0),
+                                    dict(max_iterations=10.0)])
+def test_bad_settings_raise(kwargs):
+    points = cap(R_MODEL, grid_xy(3e-3, 10), CENTER)
+    with pytest.raises(ConfigurationError, match="expected"):
+        fit_sphere(points, **kwargs)

@@ -1,4 +1,4 @@
-"""Fig. 8 sweep (``eyesim sweep --alpha``): CPD over alpha beside CC + ICP, its findings
+"""Fig. 8 (``eyesim fig8 --alpha``): CPD over alpha beside CC + ICP, its findings
 measurable in the table, the report and the CLI's errors."""
 
 import subprocess
@@ -10,6 +10,8 @@ from scenarios.registration.fig8 import plan_alpha, run_alpha, write_alpha_repor
 from scenarios.errors import ScenarioError
 from scenarios.schema import load
 from scenarios.shipped import REGISTRATION_FILES
+
+pytestmark = pytest.mark.slow      # end-to-end runs of the simulator
 
 SCENARIO = REGISTRATION_FILES / "model_eye_T1_S3.toml"
 EYESIM = [sys.executable, "-c", "from scenarios.cli import main; main()"]
@@ -52,7 +54,7 @@ def test_report_has_the_table_and_the_slices(swept):
 def test_bad_alpha_is_refused_before_running(tmp_path):
     with pytest.raises(ScenarioError, match="alpha_per_um2"):
         plan_alpha([("x", load(SCENARIO))], ["stiff"], False)
-    out = subprocess.run(EYESIM + ["sweep", "--alpha", "2,stiff", "--out", str(tmp_path / "a")],
+    out = subprocess.run(EYESIM + ["fig8", "--alpha", "2,stiff", "--out", str(tmp_path / "a")],
                          capture_output=True, text=True)
     assert out.returncode == 2 and "alpha_per_um2" in out.stderr, out.stderr[-2000:]
     assert not (tmp_path / "a").exists()

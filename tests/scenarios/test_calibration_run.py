@@ -19,6 +19,8 @@ from scenarios.errors import ScenarioError
 from scenarios.schema import load, parse
 from scenarios.shipped import CALIBRATION_FILES, REGISTRATION_FILES
 
+pytestmark = pytest.mark.slow      # end-to-end runs of the simulator
+
 EYESIM = [sys.executable, "-c", "from scenarios.cli import main; main()"]
 VOXEL = np.array([3e-3 / 512, 3.6e-6, 3e-3 / 512])
 
@@ -128,12 +130,20 @@ def test_cli_runs_a_calibration_and_rejects_bad_input(tmp_path):
     registration = REGISTRATION_FILES / "model_eye_T2_S3.toml"
     too_many = tmp_path / "many.toml"
     too_many.write_text(scn.read_text().replace("n_targets = 2", "n_targets = 40"))
-    for args, words in ((["calibrate", str(registration)], "kind 'calibration'"),
-                        (["run", str(too_many)], "board holes")):
-        bad = subprocess.run(EYESIM + args + ["--out", str(tmp_path / "bad")],
-                             capture_output=True, text=True)
+    # refused before running: nothing written; failed while running: a failure record only
+    for args, words, record in ((["calibrate", str(registration)], "kind 'calibration'", False),
+                                (["run", str(too_many)], "board holes", True)):
+        folder = tmp_path / f"bad_{record}"
+        bad = subprocess.run(EYESIM + args + ["--out", str(folder)], capture_output=True,
+                             text=True)
         assert bad.returncode == 2 and words in bad.stderr, bad.stderr[-2000:]
-        assert "Traceback" not in bad.stderr and not (tmp_path / "bad").exists()
+        assert "Traceback" not in bad.stderr
+        written = sorted(p.name for p in folder.iterdir()) if folder.exists() else []
+        assert written == (["result.json"] if record else [])
+        if record:
+            failure = json.loads((folder / "result.json").read_text())
+            assert failure["status"] == "failed" and "board holes" in failure["error"]
+            assert failure["seed"] == failure["scenario"]["seed"]
 
 
 def test_error_table_closed_form():

@@ -2,7 +2,12 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
+
 from scenarios.shipped import REGISTRATION_FILES
+
+pytestmark = pytest.mark.slow      # end-to-end runs of the simulator
 
 EYESIM = [sys.executable, "-c", "from scenarios.cli import main; main()"]
 

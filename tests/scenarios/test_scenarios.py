@@ -10,6 +10,7 @@ import socket
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,8 @@ from scenarios.errors import ScenarioError
 from scenarios.schema import load, parse
 from scenarios.registration.sweep import SweepFilter, plan_runs, sweep
 from scenarios.shipped import REGISTRATION_FILES
+
+pytestmark = pytest.mark.slow      # end-to-end runs of the simulator
 
 FILES = sorted(REGISTRATION_FILES.glob("*.toml"))
 REDUCED_GRID = (256, 64)
@@ -64,7 +67,7 @@ def test_units_are_converted_once():
 @pytest.fixture(scope="module")
 def swept(tmp_path_factory):
     out = tmp_path_factory.mktemp("sweep")
-    runs = [(name, _reduced(scn)) for name, scn in plan_runs(SweepFilter())]
+    runs = [replace(r, scenario=_reduced(r.scenario)) for r in plan_runs(SweepFilter())]
     rows = sweep(runs, out)
     return out, rows
 
@@ -223,11 +226,12 @@ def test_a_failed_run_leaves_no_recording(tmp_path):
 
 def test_sweep_recordings_verify(tmp_path):
     rerun = shutil.which("rerun", path=str(Path(sys.executable).parent))
-    runs = [(n, s.model_copy(update={"oct": s.oct.model_copy(update={"grid": (128, 32)})}))
-            for n, s in plan_runs(SweepFilter(trajectories=("T2",), spacings=("S3",),
-                                              eyes=("model_eye",), cc=(True,)))]
+    runs = [replace(r, scenario=r.scenario.model_copy(update={"oct": r.scenario.oct.model_copy(
+                update={"grid": (128, 32)})}))
+            for r in plan_runs(SweepFilter(trajectories=("T2",), spacings=("S3",),
+                                           eyes=("model_eye",), cc=(True,)))]
     sweep(runs, tmp_path, rerun="save")
-    files = [tmp_path / "sweep.rrd", tmp_path / runs[0][0] / "recording.rrd"]
+    files = [tmp_path / "sweep.rrd", tmp_path / runs[0].name / "recording.rrd"]
     out = subprocess.run([rerun, "rrd", "verify", *map(str, files)], capture_output=True,
                          text=True)
     assert out.returncode == 0, out.stderr[-2000:]

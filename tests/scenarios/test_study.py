@@ -1,4 +1,4 @@
-"""Studies (``eyesim sweep --scenario ... --vary``): assignments, validation before running,
+"""Studies (``eyesim study --scenario ... --vary``): assignments, validation before running,
 one row per value and seed, the report."""
 
 import subprocess
@@ -11,6 +11,8 @@ from scenarios.schema import load
 from scenarios.shipped import CALIBRATION_FILES
 from scenarios.study import (parse_assignment, plan_study, run_study, summarise, with_value,
                              write_study_report)
+
+pytestmark = pytest.mark.slow      # end-to-end runs of the simulator
 
 BOARD = CALIBRATION_FILES / "board.toml"
 EYESIM = [sys.executable, "-c", "from scenarios.cli import main; main()"]
@@ -36,8 +38,9 @@ def test_changed_scenarios_are_validated_before_anything_runs():
     with pytest.raises(ScenarioError, match="sections"):
         with_value(scn, "calibrashun.n_points", 9)
     runs = plan_study(scn, "calibration.n_points", [4, 9], repeats=2)
-    assert [(v, s) for _, v, s, _ in runs] == [(4, 0), (4, 1), (9, 0), (9, 1)]
-    assert runs[3][3].calibration.n_points == 9 and runs[3][3].seed == 1
+    assert [(r.labels["value"], r.labels["seed"]) for r in runs] == [(4, 0), (4, 1), (9, 0),
+                                                                     (9, 1)]
+    assert runs[3].scenario.calibration.n_points == 9 and runs[3].scenario.seed == 1
 
 
 def test_a_small_study_writes_rows_and_a_report(tmp_path):
@@ -64,7 +67,7 @@ def test_cli_study_needs_scenario_and_vary_and_rejects_bad_keys(tmp_path):
                   "--repeats", "0"],
                  ["--scenario", str(BOARD), "--vary", "calibration.n_points=4,9",
                   "--vary", "tips.manual_noise_um=0,8"]):
-        out = subprocess.run(EYESIM + ["sweep", *args, "--out", str(tmp_path / "s")],
+        out = subprocess.run(EYESIM + ["study", *args, "--out", str(tmp_path / "s")],
                              capture_output=True, text=True)
         assert out.returncode == 2, out.stderr[-2000:]
         assert "Traceback" not in out.stderr and not (tmp_path / "s").exists()
