@@ -134,9 +134,11 @@ def icp_point_to_plane(src, tgt, T_init=None, max_distance: float = _D.max_dista
     Raises ConfigurationError for a bad setting and RegistrationFailedError (on_failure
     "raise") when a stage finds too few correspondences.
     """
-    cfg = ICPConfig(max_distance, max_iterations, relative_rmse, relative_fitness,
-                    coarse_distance, max_source_points, on_failure, normal_neighbours,
-                    min_motion)
+    cfg = ICPConfig(max_distance=max_distance, max_iterations=max_iterations,
+                    relative_rmse=relative_rmse, relative_fitness=relative_fitness,
+                    coarse_distance=coarse_distance, max_source_points=max_source_points,
+                    on_failure=on_failure, normal_neighbours=normal_neighbours,
+                    min_motion=min_motion)
     src = as_points(src, "icp source", min_points=_MIN_CORRESPONDENCES)
     tgt = as_points(tgt, "icp target", min_points=max(_MIN_CORRESPONDENCES, 3))
     T = np.eye(4) if T_init is None else as_transform(T_init, "T_init")

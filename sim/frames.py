@@ -24,6 +24,21 @@ def as_transform(T, name: str, error: type[SimError] = ConfigurationError) -> np
     return T
 
 
+def as_vector(v, name: str, error: type[SimError] = ConfigurationError,
+              unit: bool = False) -> np.ndarray:
+    """A float64 copy (3,) of the finite vector ``v`` (a position [m] or a direction); unit=True
+    also requires it nonzero and returns it normalised. Raises ``error`` naming ``name``."""
+    v = np.array(v, dtype=float)
+    if v.shape != (3,) or not np.isfinite(v).all():
+        raise error(f"{name}: expected a finite (3,) vector, got shape {v.shape}: {v}")
+    if unit:
+        norm = np.linalg.norm(v)
+        if norm == 0:
+            raise error(f"{name}: expected a nonzero direction, got {v}")
+        v /= norm
+    return v
+
+
 def apply(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Points (..., 3) [m] in frame b mapped by T_a_b into frame a."""
     return np.asarray(points) @ T[:3, :3].T + T[:3, 3]

@@ -30,6 +30,7 @@ from .errors import (
     UnknownNameError,
     UnreachableTargetError,
 )
+from .frames import as_vector
 
 
 @dataclass(frozen=True)
@@ -105,8 +106,8 @@ class Kinematics:
 
         Raises UnreachableTargetError saying how far off the closest configuration found is.
         """
-        target = _as_vector(position, "position")
-        z_target = None if direction is None else _unit(_as_vector(direction, "direction"))
+        target = as_vector(position, "position")
+        z_target = None if direction is None else as_vector(direction, "direction", unit=True)
         cols = self._columns(joints)
         q = self.clip(q0)
         for it in range(max_iterations + 1):
@@ -207,16 +208,3 @@ def _frame_id(model: pin.Model, name: str) -> int:
                        f"{[f.name for f in model.frames]}")
     return model.getFrameId(name)
 
-
-def _as_vector(x, what: str) -> np.ndarray:
-    x = np.asarray(x, dtype=float)
-    if x.shape != (3,) or not np.all(np.isfinite(x)):
-        raise ConfigurationError(f"{what}: expected a finite (3,) vector, got shape {x.shape}")
-    return x
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v)
-    if n == 0:
-        raise ConfigurationError("direction: expected a nonzero vector, got 0")
-    return v / n

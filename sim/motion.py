@@ -24,6 +24,7 @@ import numpy as np
 from mujoco import rollout
 
 from .errors import MotionError, SimError, UnreachableTargetError
+from .frames import as_vector
 from .robots.base import Rig
 
 DEFAULT_SPEED = 2e-3        # [m/s] tip speed of the iiOCT scans (seed 000)
@@ -190,7 +191,7 @@ def servo_to(rig: Rig, target, rng: np.random.Generator, q0=None, gain: float = 
                     max_speed=max_speed, timeout=timeout)
     if not settle >= 0:
         raise MotionError(f"settle: expected a time >= 0 [s], got {settle!r}")
-    x_d = _target(target)
+    x_d = as_vector(target, "target", MotionError)
     cols = np.array([rig.spec.joint_names.index(j) for j in rig.spec.ik_joints])
     model, data = rig.model, mujoco.MjData(rig.model)
     q_cmd = np.array(rig.spec.home if q0 is None else q0, dtype=float)
@@ -244,14 +245,6 @@ def _check_positive(**values) -> None:
         if not (isinstance(value, (int, float, np.number)) and np.isfinite(value)
                 and value > 0):
             raise MotionError(f"{name}: expected a finite value > 0, got {value!r}")
-
-
-def _target(target) -> np.ndarray:
-    x = np.asarray(target, dtype=float)
-    if x.shape != (3,) or not np.isfinite(x).all():
-        raise MotionError(f"target: expected a finite (3,) tip position [m], got shape "
-                          f"{x.shape}")
-    return x
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:

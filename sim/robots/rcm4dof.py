@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import ConfigurationError
+from ..frames import as_vector
 from .base import ASSETS, Composition, Encoder, Rig, RobotSpec, compose
 
 HINGE_ENCODER_RESOLUTION = 2 * np.pi / 2 ** 20    # [rad] (chosen), 0.15 µm at 25 mm
@@ -37,7 +37,7 @@ def base_pose(rcm_point, tool_direction, x_hint=(1.0, 0.0, 0.0)) -> np.ndarray:
     """(4, 4) T_world_base putting the RCM at ``rcm_point`` (3,) [m] with the nominal tool
     direction (base +z) along ``tool_direction`` (3,); base +x is ``x_hint`` made orthogonal
     (world y if x_hint is parallel to the tool)."""
-    z = _unit(tool_direction, "tool_direction")
+    z = as_vector(tool_direction, "tool_direction", unit=True)
     x = np.asarray(x_hint, dtype=float)
     x = x - (x @ z) * z
     if np.linalg.norm(x) < 1e-9:
@@ -58,9 +58,3 @@ def rig(instrument: str = "iioct_probe", T_world_base=None) -> Rig:
     """A simulated RCM robot with ``instrument``, its base (the RCM) at T_world_base."""
     return Rig(SPEC, instrument, T_world_base)
 
-
-def _unit(v, what: str) -> np.ndarray:
-    v = np.asarray(v, dtype=float)
-    if v.shape != (3,) or not np.all(np.isfinite(v)) or np.linalg.norm(v) == 0:
-        raise ConfigurationError(f"{what}: expected a finite nonzero (3,) vector, got {v}")
-    return v / np.linalg.norm(v)
