@@ -13,7 +13,10 @@ the exact algorithm with the same per-axis alpha.
 alpha (regularisation, m^-2) is pycpd's alpha with points in metres. Seed 000 gives no unit;
 its largest alpha, 2, is pycpd's default (alpha = beta = 2), so its values are taken as for
 coordinates in mm: alpha sigma^2 is dimensionless, so 0.0003 mm^-2 = 300 m^-2; beta = 2 mm;
-tolerance 1e-9 m^2 (pycpd's 0.001 in mm^2).
+tolerance 1e-9 m^2 (pycpd's 0.001 in mm^2). The scenarios read alpha per µm² instead (beta
+2 µm, docs/notes.md#cpd-units), where the kernel is the identity; this benchmark keeps the mm
+reading because its 2 mm kernel is the full, non-diagonal case that the E- and M-step timings
+and the comparison with pycpd and probreg are about.
 Anchors: target <= 0.5 s and <= 1 GiB here; seed 000: CPD 7.9-63.2 s (i5 laptop).
 """
 

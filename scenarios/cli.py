@@ -154,7 +154,8 @@ def sweep(trajectory: str = typer.Option("T1,T2", help="Trajectories, comma-sepa
           rerun: str = typer.Option("off", help="Rerun recordings: save, spawn or off.")):
     """Seed 000's Table 1: T1/T2 x S1-S3 x CC off/on x both eyes, then report.md."""
     from .registration.report import write_report
-    from .registration.sweep import plan_runs, sweep as run_sweep
+    from .registration.sweep import plan_runs
+    from .registration.sweep import sweep as run_sweep
 
     runs = plan_runs(_filter(trajectory, spacing, eye, cc), seed)
     mode = _rerun_mode(rerun)

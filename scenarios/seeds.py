@@ -5,12 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 
-STREAMS = ("iioct", "oct", "annotate_iioct", "annotate_oct")
 
-
-def streams(seed: int, names: tuple[str, ...] = STREAMS,
+def streams(seed: int, names: tuple[str, ...],
             domain: int | None = None) -> dict[str, np.random.Generator]:
     """One independent Generator per purpose in ``names``, all from ``seed``; ``domain`` keeps
-    the streams of another kind of run (seed 001's calibration: 1) apart from these."""
+    the streams of one kind of run (seed 001's calibration: 1) apart from another's (None)."""
     root = np.random.SeedSequence(seed if domain is None else [seed, domain])
     return {name: np.random.default_rng(s) for name, s in zip(names, root.spawn(len(names)))}

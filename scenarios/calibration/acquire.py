@@ -3,8 +3,8 @@ tip is found in it manually (a simulated annotator) or automatically (``octreg.n
 
 What the pipeline gets from one ``Shot``: the encoder tip in the robot base frame and the tip
 found in the volume (oct frame, metres; NaN when the detector finds none). What it does not
-get: ``Shot.truth`` (the simulator's exact tip), used only to evaluate and to play the
-annotator, who clicks the outermost needle point he sees, with Gaussian error, on a voxel.
+get: ``Shot.truth`` (the simulator's exact tip, ``evaluation.true_tip``), used only to evaluate
+and to play the annotator (``annotator.click``).
 
 Where the robot goes is planned here too, as the operator does it by watching the live OCT
 (``calibration_goals``, ``retracted``): those are motion commands, not measurements, so
@@ -20,10 +20,12 @@ import numpy as np
 from octreg import NeedleNotFoundError, calibration_positions, locate_tip
 from sim.calibration.render import CalibCScan, image_at, render_calibration
 from sim.calibration.scene import CalibScene, build_calibration_scene, encoder_tip, move_to
-from sim.calibration.truth import TipTruth, tip_truth
+from sim.calibration.truth import TipTruth
 from sim.frames import apply as _apply
 
 from ..seeds import streams
+from .annotator import click
+from .evaluation import true_tip
 from .specs import BandSpec, CalibrationSpecs
 
 STREAMS = ("motion", "plan", "annotate", "pick")
@@ -70,10 +72,11 @@ class CalibRig:
         ``sources`` ("manual", "automatic")."""
         cscan, servo = image_at(self.scene, goal_world, self.rng["motion"], **self._servo())
         self.volumes += 1
-        truth = tip_truth(self.scene, cscan)
+        truth = true_tip(self.scene, cscan)
         tips = {}
         if "manual" in sources:
-            tips["manual"] = self.annotate(truth.top_displayed)
+            tips["manual"] = click(truth.top_displayed, self.voxel, self.specs.tips.sigma,
+                                   self.rng["annotate"])
         if "automatic" in sources:
             try:
                 tips["automatic"] = locate_tip(cscan.volume, self.voxel,
@@ -84,12 +87,6 @@ class CalibRig:
                         cscan.volume.shape[2] - 1))
         return Shot(encoder_tip(self.scene, servo), tips,
                     np.ascontiguousarray(cscan.volume[:, :, w].T), w, servo.truth_error, truth)
-
-    def annotate(self, shown: np.ndarray) -> np.ndarray:
-        """The annotator's click: the voxel nearest to ``shown`` (3,) [m] + N(0, sigma)."""
-        sigma = self.specs.tips.sigma
-        aimed = shown + self.rng["annotate"].normal(scale=sigma, size=3)
-        return np.rint(aimed / self.voxel) * self.voxel
 
     def retract(self) -> None:
         """Back to the base position ``home`` (tip outside the field, see ``retracted``)."""

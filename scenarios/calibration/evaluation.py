@@ -5,11 +5,31 @@ Table I: mean absolute error per axis (U, V, W) and mean Euclidean norm (L2), in
 paper's own figures fix the statistics: RMSE^2 = mean^2 + std^2 (population std of |e|), e.g.
 board manual L2 24.7 µm mean, 5.9 µm std, 25.4 µm RMSE. Targets the run could not evaluate
 (the detector found no tip) are NaN and counted, not averaged.
+
+This module and ``annotator`` are where a calibration run reads the simulator's truth: the
+exact needle tip of each volume (``true_tip``) and the true target errors (``target_errors``).
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from sim.calibration.truth import TipTruth, tip_truth
+
+
+def true_tip(scene, cscan) -> TipTruth:
+    """The exact needle tip of a volume: outermost point in the world and as displayed."""
+    return tip_truth(scene, cscan)
+
+
+def target_errors(found: np.ndarray, shown: np.ndarray, world: np.ndarray, targets,
+                  T_world_oct: np.ndarray) -> dict[str, np.ndarray]:
+    """(K, 3) errors [m] on the oct axes U, V, W: ``found`` tip - pick (the paper's), exact
+    displayed tip ``shown`` - pick, and the physical outermost needle point ``world`` - the
+    pick's world point (``targets``: the picks, image and world)."""
+    R_oct_world = np.linalg.inv(T_world_oct[:3, :3])          # true errors on the U, V, W axes
+    return {"found": found - targets.image, "exact_tip": shown - targets.image,
+            "true": (world - targets.world) @ R_oct_world.T}
 
 
 def error_table(errors: np.ndarray, voxel: np.ndarray) -> dict:

@@ -14,8 +14,8 @@ from types import MappingProxyType
 
 import numpy as np
 
-from .schema import TIP_SOURCES
 from ..registration.report import fmt_number
+from .schema import TIP_SOURCES
 
 _AXES = ("U", "V", "W", "L2")
 

@@ -11,7 +11,7 @@ between the needle's outermost point and the point the picked voxel images). In 
 with dewarping on, one more manual pass without it measures what dewarping removes.
 
 The pipeline sees the volumes, the voxel size, the device's display index, the encoder tips
-and the picks; ``Shot.truth`` and ``Targets.world`` enter only ``_errors``. result.json's
+and the picks; ``Shot.truth`` and ``Targets.world`` enter only ``evaluation``. result.json's
 ``mean_l2_um_true`` is the true error of the first tip source's pass (manual by default).
 """
 
@@ -23,19 +23,18 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from octreg import (AffineMap, TooFewPointsError, cscan_surface, dewarp,
-                    fit_affine_lm, local_surface)
+from octreg import AffineMap, TooFewPointsError, cscan_surface, dewarp, fit_affine_lm, local_surface
 from octreg.calibration import MODELS
 from octreg.refraction import OCT_BEAM
 from sim.frames import apply as _apply
 
+from ..io import versions
+from ..record import NullRecorder
 from .acquire import CalibRig, Shot, calibration_goals
-from .evaluation import detection_errors, error_table
+from .evaluation import detection_errors, error_table, target_errors
 from .schema import CalibrationScenario
 from .specs import CalibrationSpecs, resolve
 from .targets import Targets, pick_targets
-from ..io import versions
-from ..record import NullRecorder
 
 SURFACE_NEIGHBOURS = 48      # segmented surface points per local plane (dewarping)
 
@@ -175,14 +174,10 @@ def _passes(specs: CalibrationSpecs, targets: Targets) -> list[Pass]:
 
 def _errors(shots: list[Shot], source: str, targets: Targets,
             T_world_oct: np.ndarray) -> dict[str, np.ndarray]:
-    """(K, 3) errors [m]: found tip - pick (the paper's), exact displayed tip - pick, and the
-    physical outermost needle point - the pick's world point."""
-    found = np.array([s.tips[source] for s in shots])
-    shown = np.array([s.truth.top_displayed for s in shots])
-    world = np.array([s.truth.top_world for s in shots])
-    R_oct_world = np.linalg.inv(T_world_oct[:3, :3])          # true errors on the U, V, W axes
-    return {"found": found - targets.image, "exact_tip": shown - targets.image,
-            "true": (world - targets.world) @ R_oct_world.T}
+    """The pass's (K, 3) errors [m] (``evaluation.target_errors``)."""
+    return target_errors(np.array([s.tips[source] for s in shots]),
+                         np.array([s.truth.top_displayed for s in shots]),
+                         np.array([s.truth.top_world for s in shots]), targets, T_world_oct)
 
 
 def _figures(scn, rig, shots, maps, targets, passes, timings) -> dict:

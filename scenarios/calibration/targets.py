@@ -3,7 +3,8 @@ III-D): on the board, voxels "slightly above the holes"; in the retina, voxels i
 subretinal space at arbitrary U and W. The user looks at the image, so the picks are image
 positions (oct frame, on voxels) and only those go to the pipeline. Each target's physical
 position, where the picked voxel really is (through the fan and, below the ILM, through the
-refraction), is kept beside it for the evaluation.
+refraction), is kept beside it for the evaluation. Like the annotator, the simulated user
+reads the truth of what the image shows (the displayed holes, ILM and RPE) to pick them.
 """
 
 from __future__ import annotations
@@ -16,8 +17,8 @@ from sim.calibration.render import CalibCScan
 from sim.calibration.scene import CalibScene
 from sim.calibration.truth import board_truth
 
-from .specs import TargetSpec
 from ..errors import ScenarioError
+from .specs import TargetSpec
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,8 @@ from sim.trajectories import SPACINGS, pattern, subsample, subsample_mask
 from ..seeds import streams
 from .specs import RegistrationSpecs
 
+STREAMS = ("iioct", "oct", "annotate_iioct", "annotate_oct")
+
 @dataclass(frozen=True)
 class IioctCloud:
     """The iiOCT target as the rig has it: points (N, 3) [m] (eq. 1 from measured poses and
@@ -59,7 +61,7 @@ class Acquirer:
         """The segmented OCT source of the scenario's eye (rendered and segmented once)."""
         key = (specs.scene, specs.oct, specs.seed)
         if key not in self._octs:
-            cscan = _render(self.scene(specs), specs, streams(specs.seed)["oct"])
+            cscan = _render(self.scene(specs), specs, streams(specs.seed, STREAMS)["oct"])
             pts = to_zup(cscan_surface(cscan.volume, cscan.voxel_size, SURFACE_THRESHOLD))
             self._octs[key] = OctCloud(pts, cscan)
         return self._octs[key]
@@ -89,7 +91,7 @@ class Acquirer:
         standoff = specs.trajectory.standoff
         key = (specs.scene, specs.motion, specs.iioct, standoff, p.name, p.spacing, specs.seed)
         if key not in self._scans:
-            self._scans[key] = scan(self.scene(specs), p, streams(specs.seed)["iioct"],
+            self._scans[key] = scan(self.scene(specs), p, streams(specs.seed, STREAMS)["iioct"],
                                     mode=specs.motion.mode, rate=specs.iioct.rate_hz,
                                     standoff=standoff, spec=specs.iioct)
         return self._scans[key]

@@ -17,13 +17,19 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from octreg import (PipelineResult, chamfer_distance, fit_sphere, nearest_distances,
-                    overlap_radius, register)
+from octreg import (
+    PipelineResult,
+    chamfer_distance,
+    fit_sphere,
+    nearest_distances,
+    overlap_radius,
+    register,
+)
 
 from ..io import versions
 from ..record import NullRecorder
 from ..seeds import streams
-from .acquire import Acquirer, IioctCloud
+from .acquire import STREAMS, Acquirer, IioctCloud
 from .annotator import annotate
 from .evaluation import truth_figures
 from .recording import record_run
@@ -63,7 +69,7 @@ def run(scn: Scenario, acquirer: Acquirer | None = None, recorder=None) -> RunOu
     sim_s = time.perf_counter() - t0
     scene = acquirer.scene(specs)
     source, target = annotate(specs.annotator, scene.truth, oct_cloud, target_cloud, reference,
-                              streams(specs.seed))
+                              streams(specs.seed, STREAMS))
     res = register(source, target, specs.pipeline)
     t0 = time.perf_counter()
     distances, in_crop, crop_radius = _distances(res, target.landmarks.fovea, reference.points)

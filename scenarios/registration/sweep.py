@@ -13,7 +13,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from ..batch import Planned, run_plan
-from ..io import write_csv
 from ..record import make_recorder
 from ..schema import load
 from ..shipped import REGISTRATION_FILES
@@ -90,7 +89,3 @@ def _log_overview(rec, row: dict, step: int) -> None:
         if key in row:
             rec.scalar(f"/metrics/{tag}/{key}", row[key], step)
 
-
-def write_table(path: Path, rows: list[dict]) -> None:
-    """sweep.csv, written atomically."""
-    write_csv(path, rows, COLUMNS)

@@ -6,8 +6,8 @@ import sys
 
 import pytest
 
-from scenarios.registration.fig8 import plan_alpha, run_alpha, write_alpha_report
 from scenarios.errors import ScenarioError
+from scenarios.registration.fig8 import plan_alpha, run_alpha, write_alpha_report
 from scenarios.schema import load
 from scenarios.shipped import REGISTRATION_FILES
 

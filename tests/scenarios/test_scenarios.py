@@ -16,15 +16,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scenarios.registration.acquire import Acquirer
+from scenarios.errors import ScenarioError
 from scenarios.record import make_recorder
+from scenarios.registration.acquire import Acquirer
 from scenarios.registration.report import cd_reduction, reference_table1, write_report
 from scenarios.registration.runner import run
 from scenarios.registration.specs import resolve
-from scenarios.errors import ScenarioError
-from scenarios.schema import load, parse
 from scenarios.registration.sweep import SweepFilter, plan_runs, sweep
+from scenarios.schema import load, parse
 from scenarios.shipped import REGISTRATION_FILES
+from scenarios.study import with_value
 
 pytestmark = pytest.mark.slow      # end-to-end runs of the simulator
 
@@ -158,7 +159,8 @@ def test_trajectory_reference_is_the_pipelines_own_figure():
 
 
 def test_same_seed_same_figures():
-    scn = _reduced(load(REGISTRATION_FILES / "porcine_T2_S3.toml"))
+    scn = with_value(_reduced(load(REGISTRATION_FILES / "porcine_T2_S3.toml")),
+                     "evaluation.reference", "trajectory")       # no dense reference scan
     a, b = run(scn, Acquirer()).figures, run(scn, Acquirer()).figures
     for k in ("cd_um", "mfme_um", "tre_um", "radius_oct_after_cc_mm", "radius_iioct_mm"):
         assert a[k] == pytest.approx(b[k], rel=1e-9)

@@ -9,8 +9,14 @@ import pytest
 from scenarios.errors import ScenarioError
 from scenarios.schema import load
 from scenarios.shipped import CALIBRATION_FILES
-from scenarios.study import (parse_assignment, plan_study, run_study, summarise, with_value,
-                             write_study_report)
+from scenarios.study import (
+    parse_assignment,
+    plan_study,
+    run_study,
+    summarise,
+    with_value,
+    write_study_report,
+)
 
 pytestmark = pytest.mark.slow      # end-to-end runs of the simulator
 
