@@ -12,8 +12,8 @@ from rich.table import Table
 from octreg import OctregError
 from sim.errors import SimError
 
-from .errors import ScenarioError
-from .io import versions, write_json
+from .errors import ConfigurationError, ScenarioError
+from .io import versions, write_result
 
 RERUN_MODES = ("save", "spawn", "off")
 
@@ -97,7 +97,8 @@ def _run_file(file: Path, out: Path | None, seed: int | None, sets: list[str], r
     mode = _rerun_mode(rerun)
     scn = load(file)
     if kind is not None and scn.kind != kind:
-        raise ScenarioError(f"{file}: expected a scenario of kind {kind!r}, got {scn.kind!r}")
+        raise ConfigurationError(f"{file}: expected a scenario of kind {kind!r}, got "
+                                 f"{scn.kind!r}")
     if seed is not None:
         scn = scn.model_copy(update={"seed": seed})
     scn = apply_sets(scn, sets)
@@ -268,7 +269,7 @@ def demo(out: Path = typer.Option(Path("runs/demo"), help="Output folder for res
     eyes = list(_choices(eye, EYES, "--eye"))
     with console.status("registering") as status:
         rows = run_demo(eyes, seed, progress=lambda msg: status.update(msg))
-    path = write_json(out / "result.json", {"seed": seed, "eyes": rows, "versions": versions()})
+    path = write_result(out, {"seed": seed, "eyes": rows, "versions": versions()})
     console.print(_demo_table(rows))
     console.print(f"wrote {path}")
 

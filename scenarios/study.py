@@ -22,7 +22,7 @@ import numpy as np
 
 from .batch import Planned, run_plan
 from .calibration.execute import executor as calibration_executor
-from .errors import ScenarioError
+from .errors import ConfigurationError, ScenarioError
 from .registration.execute import executor as registration_executor
 from .schema import parse
 
@@ -92,7 +92,7 @@ def apply_sets(scn, texts: list[str]):
 def plan_study(scn, key: str, values: list, repeats: int) -> list[Planned]:
     """Every value and seed scn.seed + 0..repeats-1, labelled for study.csv."""
     if repeats < 1:
-        raise ScenarioError(f"--repeats: expected an integer >= 1, got {repeats}")
+        raise ConfigurationError(f"--repeats: expected an integer >= 1, got {repeats}")
     runs = []
     for value in values:
         changed = with_value(scn, key, value)

@@ -17,7 +17,7 @@ from sim.calibration.render import CalibCScan
 from sim.calibration.scene import CalibScene
 from sim.calibration.truth import board_truth
 
-from ..errors import ScenarioError
+from ..errors import ConfigurationError
 from .specs import TargetSpec
 
 
@@ -50,8 +50,9 @@ def _board(scene, cscan, spec: TargetSpec, rng) -> Targets:
     inside = np.flatnonzero(np.all((shown[:, [0, 2]] >= m)
                                    & (shown[:, [0, 2]] <= extent[[0, 2]] - m), axis=1))
     if len(inside) < spec.n_targets:
-        raise ScenarioError(f"target.n_targets: expected at most {len(inside)} board holes "
-                            f"{spec.margin * 1e6:g} µm inside the field, got {spec.n_targets}")
+        raise ConfigurationError(f"target.n_targets: expected at most {len(inside)} board holes "
+                                 f"{spec.margin * 1e6:g} µm inside the field, got "
+                                 f"{spec.n_targets}")
     picked = shown[rng.choice(inside, spec.n_targets, replace=False)]
     picked[:, 1] -= spec.above_hole
     image = np.rint(picked / size) * size

@@ -1,7 +1,6 @@
-"""The foundation demo: the seed-000 pipeline on analytic clouds of both eyes, CC off and on.
-
-Until the MuJoCo simulator lands, this is the main job: analytic iiOCT and fan-scan OCT clouds
-(``sim.synthetic``), registered by ``octreg.register``, evaluated against the exact truth.
+"""``eyesim demo``: the seed-000 pipeline on closed-form analytic clouds of both eyes, CC off
+and on, no MuJoCo: analytic iiOCT and fan-scan OCT clouds (``sim.synthetic``), registered by
+``octreg.register``, evaluated against the exact truth.
 """
 
 from __future__ import annotations
