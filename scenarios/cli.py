@@ -91,8 +91,8 @@ def calibrate(file: Path = typer.Argument(..., help="A calibration scenario TOML
 def _run_file(file: Path, out: Path | None, seed: int | None, sets: list[str], rerun: str,
               kind: str | None) -> None:
     from .batch import Planned, run_one
+    from .overrides import apply_sets
     from .schema import load
-    from .study import apply_sets
 
     mode = _rerun_mode(rerun)
     scn = load(file)
@@ -186,8 +186,9 @@ def study(scenario: Path = typer.Option(..., help="The scenario file to study.")
           out: Path = typer.Option(Path("runs/study"), help="Output folder.")):
     """One scenario, one key varied over values (and seeds): study.csv, study.md, study.png
     (e.g. seed 001's target error against the number of calibration points)."""
+    from .overrides import apply_sets, parse_assignment
     from .schema import load
-    from .study import apply_sets, parse_assignment, plan_study, run_study, write_study_report
+    from .study import plan_study, run_study, write_study_report
 
     if len(vary) > 1:
         raise typer.BadParameter(f"a study varies one key, got {len(vary)}: {', '.join(vary)}; "
@@ -217,9 +218,9 @@ def fig8(alpha: str = typer.Option("2,0.0003,0.00005", help="CPD alphas per ÂµmÂ
          out: Path = typer.Option(Path("runs/fig8"), help="Output folder.")):
     """Seed 000's Fig. 8: nonrigid CPD over alpha beside CC + ICP; alpha.md and a slice
     through the fovea per run."""
+    from .overrides import apply_sets, parse_assignment
     from .registration.fig8 import plan_alpha, run_alpha, write_alpha_report
     from .registration.sweep import shipped
-    from .study import apply_sets, parse_assignment
 
     _, alphas = parse_assignment(f"alpha={alpha}", many=True)
     flt = _filter(trajectory, spacing, eye, cc)

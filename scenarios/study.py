@@ -7,14 +7,14 @@ in its own folder, one row per run in ``study.csv``, the figures against the val
     ... --vary tips.manual_noise_um=0,4,8,16,32
     ... --vary scanner.scan_length_mm=150,50,20,10     (fan distortion: sag X^2 / 2L)
 
-Keys are dotted paths into the scenario (``section.key``); values are TOML scalars. Every
-changed scenario is validated again, so a bad key or value is an error before anything runs.
+Keys are dotted paths into the scenario (``section.key``; ``scenarios.overrides``); values are
+TOML scalars. Every changed scenario is validated again, so a bad key or value is an error
+before anything runs.
 The table is rewritten atomically after every run (an interrupted study keeps what it did).
 """
 
 from __future__ import annotations
 
-import tomllib
 from collections.abc import Callable
 from pathlib import Path
 
@@ -22,71 +22,13 @@ import numpy as np
 
 from .batch import Planned, run_plan
 from .calibration.execute import executor as calibration_executor
-from .errors import ConfigurationError, ScenarioError
+from .errors import ConfigurationError
+from .overrides import with_value
 from .registration.execute import executor as registration_executor
-from .schema import parse
 
 CALIBRATION_FIGURES = ("mean_l2_um_manual", "mean_l2_um_automatic", "mean_l2_um_true",
                        "rmse_um_manual", "rmse_um_automatic")
 REGISTRATION_FIGURES = ("mfme_um", "cd_um", "tre_um", "radius_oct_after_cc_mm")
-
-
-def parse_assignment(text: str, many: bool) -> tuple[str, list]:
-    """'a.b=1,2,3' -> ('a.b', [1, 2, 3]) (many) or 'a.b=1' -> ('a.b', [1]); values are TOML
-    scalars or arrays, anything else is taken as a string."""
-    key, sep, rhs = text.partition("=")
-    if not sep or not key.strip() or not rhs.strip():
-        raise ScenarioError(f"expected KEY=VALUE{'S' if many else ''} (e.g. "
-                            f"calibration.n_points=4,9,20), got {text!r}")
-    items = _split(rhs) if many else [rhs]
-    return key.strip(), [_value(v.strip()) for v in items]
-
-
-def _split(rhs: str) -> list[str]:
-    """Top-level comma split that keeps [..] arrays whole."""
-    out, depth, cur = [], 0, ""
-    for ch in rhs:
-        depth += (ch == "[") - (ch == "]")
-        if ch == "," and depth == 0:
-            out.append(cur)
-            cur = ""
-        else:
-            cur += ch
-    return out + [cur]
-
-
-def _value(text: str):
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
-def with_value(scn, key: str, value):
-    """The scenario with ``key`` (dotted) set to ``value``, validated again."""
-    return with_values(scn, {key: value})
-
-
-def with_values(scn, assignments: dict):
-    """The scenario with every dotted key of ``assignments`` set, validated once."""
-    data = scn.model_dump(mode="json")
-    for key, value in assignments.items():
-        node, parts = data, key.split(".")
-        for p in parts[:-1]:
-            if not isinstance(node.get(p), dict):
-                sections = sorted(k for k, v in node.items() if isinstance(v, dict))
-                raise ScenarioError(f"--vary/--set: expected a section {p!r} in {key!r}; "
-                                    f"sections: {sections}")
-            node = node[p]
-        node[parts[-1]] = value
-    changes = ", ".join(f"{k} = {v!r}" for k, v in assignments.items())
-    return parse(data, source=f"{scn.name} with {changes}")
-
-
-def apply_sets(scn, texts: list[str]):
-    """The scenario with every --set KEY=VALUE of ``texts`` applied, validated once."""
-    pairs = [parse_assignment(text, many=False) for text in texts]
-    return with_values(scn, {key: value for key, (value,) in pairs}) if pairs else scn
 
 
 def plan_study(scn, key: str, values: list, repeats: int) -> list[Planned]:

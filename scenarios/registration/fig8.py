@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..batch import Planned, run_plan
-from ..study import with_value, with_values
+from ..overrides import with_value, with_values
 from .execute import executor
 from .figure import plot_slice
 from .report import fmt_number

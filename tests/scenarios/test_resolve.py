@@ -10,11 +10,11 @@ import pytest
 
 from scenarios.calibration.specs import resolve as resolve_calibration
 from scenarios.errors import ScenarioError
+from scenarios.overrides import with_value
 from scenarios.registration import acquire
 from scenarios.registration.specs import resolve as resolve_registration
 from scenarios.schema import load
 from scenarios.shipped import CALIBRATION_FILES, REGISTRATION_FILES
-from scenarios.study import with_value
 
 SHIPPED = {"registration": (REGISTRATION_FILES / "model_eye_T2_S3.toml", resolve_registration),
            "calibration": (CALIBRATION_FILES / "subretinal.toml", resolve_calibration)}

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from scenarios.errors import ScenarioError
+from scenarios.overrides import with_value
 from scenarios.record import make_recorder
 from scenarios.registration.acquire import Acquirer
 from scenarios.registration.report import cd_reduction, reference_table1, write_report
@@ -25,7 +26,6 @@ from scenarios.registration.specs import resolve
 from scenarios.registration.sweep import SweepFilter, plan_runs, sweep
 from scenarios.schema import load, parse
 from scenarios.shipped import REGISTRATION_FILES
-from scenarios.study import with_value
 
 pytestmark = pytest.mark.slow      # end-to-end runs of the simulator
 
