@@ -9,11 +9,17 @@ from collections.abc import Callable
 
 import numpy as np
 
-from octreg import Landmarks, RegistrationConfig, SurfaceCloud, register
+from octreg import Landmarks, SurfaceCloud, register
 from sim.eye import preset
 from sim.synthetic import Measured, PairSettings, make_pair
 
 from .evaluation import true_fiducial_tre
+from .schema import PipelineSection
+from .specs import pipeline_config
+
+# the scenarios' default pipeline (schema defaults), CC off and on
+DEMO_PIPELINE = {cc: pipeline_config(PipelineSection(curvature_correction=cc))
+                 for cc in (False, True)}
 
 
 def _cloud(m: Measured) -> SurfaceCloud:
@@ -29,7 +35,7 @@ def run_eye(eye: str, rng: np.random.Generator, settings: PairSettings = PairSet
            "radius_true_mm": pair.truth.radius * 1e3}
     for cc in (False, True):
         progress(f"{eye}: registering, CC {'on' if cc else 'off'}")
-        res = register(source, target, RegistrationConfig(curvature_correction=cc))
+        res = register(source, target, DEMO_PIPELINE[cc])
         tag = "with_cc" if cc else "without_cc"
         tre = true_fiducial_tre(res, pair.truth.fiducials_oct, pair.truth.fiducials_world)
         out.update({

@@ -16,7 +16,7 @@ from sim.eye import EyeSpec, preset
 from sim.iioct import IioctSpec
 from sim.trajectories import SPACINGS
 
-from .schema import CpdSection, IcpSection, Scenario
+from .schema import CpdSection, IcpSection, PipelineSection, Scenario
 
 UM, MM = 1e-6, 1e-3
 PER_UM2 = 1e12          # [m^-2] per µm^-2
@@ -102,11 +102,15 @@ def resolve(scn: Scenario) -> RegistrationSpecs:
         iioct=_iioct(scn, eye),
         oct=OctSpec(*scn.oct.grid),
         annotator=AnnotatorSpec(scn.oct.annotation_noise_um * UM),
-        pipeline=RegistrationConfig(
-            curvature_correction=scn.pipeline.curvature_correction,
-            method=scn.pipeline.method, icp=_icp(scn.pipeline.icp),
-            cpd=_cpd(scn.pipeline.cpd), chamfer_crop="auto"),
+        pipeline=pipeline_config(scn.pipeline),
         evaluation=EvaluationSpec(scn.evaluation.reference))
+
+
+def pipeline_config(pipeline: PipelineSection) -> RegistrationConfig:
+    """The octreg configuration of a scenario's [pipeline] section, SI."""
+    return RegistrationConfig(curvature_correction=pipeline.curvature_correction,
+                              method=pipeline.method, icp=_icp(pipeline.icp),
+                              cpd=_cpd(pipeline.cpd), chamfer_crop="auto")
 
 
 def _trajectory(scn: Scenario) -> TrajectorySpec:

@@ -136,3 +136,12 @@ def test_the_fake_simulator_sees_the_settings(monkeypatch):
         after = _products(acquire.Acquirer(),
                           resolve_registration(perturbed(scn, key, value)))
         assert after != before, key
+
+
+def test_the_demo_runs_the_scenarios_default_pipeline():
+    """``eyesim demo`` takes the schema's pipeline defaults, not octreg's library defaults."""
+    from scenarios.registration.demo import DEMO_PIPELINE
+
+    shipped = resolve_registration(load(SHIPPED["registration"][0])).pipeline
+    assert DEMO_PIPELINE[shipped.curvature_correction] == shipped
+    assert DEMO_PIPELINE[False].icp.coarse_distance == shipped.icp.coarse_distance
