@@ -12,6 +12,7 @@ from scenarios.calibration.specs import resolve as resolve_calibration
 from scenarios.errors import ScenarioError
 from scenarios.overrides import with_value
 from scenarios.registration import acquire
+from scenarios.registration.demo import DEMO_PIPELINE
 from scenarios.registration.specs import resolve as resolve_registration
 from scenarios.schema import load
 from scenarios.shipped import CALIBRATION_FILES, REGISTRATION_FILES
@@ -140,8 +141,6 @@ def test_the_fake_simulator_sees_the_settings(monkeypatch):
 
 def test_the_demo_runs_the_scenarios_default_pipeline():
     """``eyesim demo`` takes the schema's pipeline defaults, not octreg's library defaults."""
-    from scenarios.registration.demo import DEMO_PIPELINE
-
     shipped = resolve_registration(load(SHIPPED["registration"][0])).pipeline
     assert DEMO_PIPELINE[shipped.curvature_correction] == shipped
     assert DEMO_PIPELINE[False].icp.coarse_distance == shipped.icp.coarse_distance
