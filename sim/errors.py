@@ -27,3 +27,15 @@ class UnreachableTargetError(SimError):
 
 class OctError(SimError):
     """Bad OCT settings or a scene the OCT cannot image."""
+
+
+class PenetrationError(SimError):
+    """A driven path takes the instrument into the eye's tissue (retina, a wire, a refracting
+    surface): the first sample that does, when, how deep and into which geom. ``index`` (int),
+    ``time`` [s], ``depth`` [m] and ``geom`` (name) are kept as attributes."""
+
+    def __init__(self, index: int, time: float, depth: float, geom: str):
+        self.index, self.time, self.depth, self.geom = index, time, depth, geom
+        super().__init__(f"the instrument penetrates {geom!r} at sample {index} "
+                         f"(t = {time:.3f} s) by {depth * 1e6:.1f} µm; expected it to stay in "
+                         f"the vitreous (clearance >= 0)")

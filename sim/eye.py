@@ -113,6 +113,24 @@ class EyeSpec:
         u = self.directions(xy)
         return (self.base_radius(u) - self.height(xy, wires))[:, None] * u
 
+    def tangent_xy(self, points: np.ndarray) -> np.ndarray:
+        """Tangent coordinates (N, 2) [m] of the radial lines through eye-frame points (N, 3)
+        on the fovea side (z < 0): the inverse of ``directions``."""
+        p = np.asarray(points, dtype=float)
+        return -self.radius * p[:, :2] / p[:, 2:3]
+
+    def radial_gap(self, points: np.ndarray, wires: bool = True) -> np.ndarray:
+        """Signed distance (N,) [m] from eye-frame points (N, 3) to the retina along the line
+        from the eye centre: > 0 in the vitreous, < 0 beyond the surface (in the tissue);
+        +inf in the front half (z >= 0), where there is no retina."""
+        p = np.asarray(points, dtype=float)
+        r = np.linalg.norm(p, axis=1)
+        out = np.full(len(p), np.inf)
+        back = p[:, 2] < 0
+        q, rq = p[back], r[back]
+        out[back] = self.base_radius(q / rq[:, None]) - self.height(self.tangent_xy(q), wires) - rq
+        return out
+
     def directions(self, xy: np.ndarray) -> np.ndarray:
         """Unit vectors (N, 3) from the eye centre toward tangent coordinates xy (N, 2)."""
         xy = np.asarray(xy, dtype=float)

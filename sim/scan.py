@@ -4,6 +4,12 @@
 The M-scan is cast from the TRUE tip poses of the simulated robot; the poses handed on with it
 are the MEASURED ones (encoders through FK), as a real rig records them. Truth stays in the
 ``truth`` fields of the parts.
+
+Every sample of the driven path is checked against the eye's geometry (``sim.clearance``, from
+the true poses): a path that takes the instrument into the retina, a wire or (closed sky) the
+cornea or lens raises PenetrationError instead of recording an M-scan from inside the tissue.
+A standoff below the instrument's safety margin, or beyond the fibre's range, is refused before
+anything is driven (ConfigurationError).
 """
 
 from __future__ import annotations
@@ -13,20 +19,24 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .clearance import Clearance, clearance
+from .errors import ConfigurationError, OctError
 from .iioct import IioctSpec, MScan, record_mscan
 from .motion import DrivenPath, drive
 from .scene import Scene
-from .trajectories import Pattern, plan
+from .trajectories import SAFETY_MARGIN, Pattern, check_standoff, plan
 
 
 @dataclass(frozen=True)
 class IioctScan:
     """motion: the driven path (measured and true tip poses, T records); mscan: the recorded
-    (T, px) M-scan; tips: (P, 3) planned tip positions of the pattern's samples [m]."""
+    (T, px) M-scan; tips: (P, 3) planned tip positions of the pattern's samples [m];
+    clearance: the instrument's true clearance from the eye at the T records (truth)."""
 
     motion: DrivenPath
     mscan: MScan
     tips: np.ndarray
+    clearance: Clearance
 
     def select(self, keep: np.ndarray) -> "IioctScan":
         """For each pattern sample in the boolean mask ``keep`` (P,), the record commanded
@@ -37,20 +47,36 @@ class IioctScan:
 
 def scan(scene: Scene, pattern: Pattern, rng: np.random.Generator, mode: str = "kinematic",
          rate: float = 50.0, speed: float | None = None, standoff: float = 3e-3,
-         spec: IioctSpec = IioctSpec()) -> IioctScan:
+         spec: IioctSpec = IioctSpec(), safety_margin: float = SAFETY_MARGIN) -> IioctScan:
     """Drive ``pattern`` over the eye of ``scene`` and record the iiOCT fibre at ``rate`` [Hz].
 
-    speed [m/s] defaults to one record per pattern sample: the median tip step x rate.
+    The tip keeps ``standoff`` [m] from the actual retina along the beam (``plan``); standoff
+    must lie in [safety_margin, the fibre's range). speed [m/s] defaults to one record per
+    pattern sample: the median tip step x rate. Raises PenetrationError if the driven path
+    enters the eye's tissue anywhere.
     """
+    check_standoff(standoff, safety_margin)
+    reach = spec.working_distance * spec.assumed_index / spec.medium_index
+    if not standoff < reach:
+        raise ConfigurationError(f"standoff: expected below the iiOCT range {reach * 1e3:.2f} "
+                                 f"mm (the fibre sees nothing farther), got "
+                                 f"{standoff * 1e3:.3f} mm")
     home_dir = scene.rig.true_tip(scene.data, np.array([scene.rig.spec.home]))[1][0]
-    tips, _ = plan(pattern, scene.T_world_eye, standoff, rcm_world=scene.rcm_world,
-                   beam=home_dir)
+    tips, _ = plan(pattern, scene.eye, scene.T_world_eye, standoff, rcm_world=scene.rcm_world,
+                   beam=home_dir, safety_margin=safety_margin)
     if speed is None:
         speed = float(np.median(np.linalg.norm(np.diff(tips, axis=0), axis=1))) * rate
     motion = drive(scene.rig, tips, rng, mode=mode, speed=speed, rate=rate)
-    mscan = record_mscan(scene.model, scene.data, motion.truth.positions,
-                         motion.truth.directions, rng, spec)
-    return IioctScan(motion, mscan, tips)
+    truth = motion.truth
+    clear = clearance(scene.model, scene.rig.site_id, scene.eye, scene.T_world_eye,
+                      scene.closed_sky, truth.positions, truth.directions)
+    clear.check(motion.times)
+    mscan = record_mscan(scene.model, scene.data, truth.positions, truth.directions, rng, spec)
+    if not np.isfinite(mscan.truth.distance).any():
+        raise OctError(f"iiOCT: expected the fibre to see the retina within its "
+                       f"{reach * 1e3:.2f} mm range on some of the {len(motion.times)} records, "
+                       f"it saw it on none")
+    return IioctScan(motion, mscan, tips, clear)
 
 
 def _subset(s: IioctScan, sel: np.ndarray) -> IioctScan:
@@ -65,4 +91,5 @@ def _subset(s: IioctScan, sel: np.ndarray) -> IioctScan:
     motion = replace(a, times=a.times[sel], positions=a.positions[sel],
                      directions=a.directions[sel], joint_positions=a.joint_positions[sel],
                      commanded=a.commanded[sel], truth=motion_truth)
-    return IioctScan(motion, replace(m, mscan=m.mscan[sel], truth=truth), s.tips)
+    clear = Clearance(s.clearance.distance[sel], s.clearance.geom[sel])
+    return IioctScan(motion, replace(m, mscan=m.mscan[sel], truth=truth), s.tips, clear)

@@ -5,7 +5,8 @@ T2: a 5 x 5 mm grid on the fovea, a 2 x 2 mm grid on the ONH and a spiral from t
     5 coils out to 5 mm radius.
 Spacing S is both the distance between grid lines and between consecutive samples along the
 path (the robot moves at S x rate). Patterns are 2-D, in the tangent plane of the retina at the
-fovea (eye-frame x, y [m]); ``plan`` lifts them to tip poses.
+fovea (eye-frame x, y [m]); ``plan`` lifts them to tip poses ``standoff`` before the eye's
+actual retina along the beam, never nearer than the instrument's ``SAFETY_MARGIN``.
 
 Seed 000 derives S2 and S3 by subsampling the dense S1 acquisition; ``subsample`` does that,
 ``pattern(..., spacing)`` acquires at the spacing directly.
@@ -18,12 +19,21 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ConfigurationError, UnknownNameError
+from .eye import EyeSpec
 from .frames import apply, as_transform
 
 SPACINGS = {"S1": 50e-6, "S2": 150e-6, "S3": 300e-6}
 TRAJECTORIES = ("T1", "T2")
 SPIRAL_COILS = 5
 SPIRAL_RADIUS = 5e-3
+# The smallest standoff [m] a path may ask for (scenario key ``trajectory.safety_margin_mm``):
+# the probe's end face (Ø 0.5 mm, assets/instruments/iioct_probe/README.md) reaches up to its
+# radius nearer a sloped retina than its centre; within that radius the retina can rise by the
+# ONH cup and its rim (300 + 60 µm, sim.eye / assets/eyes/README.md); the robot repeats to
+# 5 µm (seed 000: Meca500): 0.25 + 0.36 + 0.005 mm. Measured: docs/notes.md#safety-margin.
+SAFETY_MARGIN = 0.615e-3
+BRACKET = 1.5e-3            # [m] the retina lies within this of the featureless one along a beam
+ROOT_TOL = 1e-9             # [m] the beam-retina crossing, to 1 nm
 
 
 @dataclass(frozen=True)
@@ -128,34 +138,82 @@ def _join(name: str, spacing: float, parts) -> Pattern:
                    np.concatenate([np.arange(len(l)) for l in lines]), length)
 
 
-def plan(p: Pattern, T_world_eye: np.ndarray, standoff: float = 3e-3,
-         nominal_radius: float = 10e-3, rcm_world=None,
-         beam=None) -> tuple[np.ndarray, np.ndarray]:
-    """Tip positions and unit beam directions (N, 3) in the world for a pattern.
+def plan(p: Pattern, eye: EyeSpec, T_world_eye: np.ndarray, standoff: float = 3e-3,
+         rcm_world=None, beam=None,
+         safety_margin: float = SAFETY_MARGIN) -> tuple[np.ndarray, np.ndarray]:
+    """Tip positions and unit beam directions (N, 3) in the world for a pattern over ``eye``.
 
-    The pattern is projected along the visual axis onto a sphere of ``nominal_radius`` [m]
-    about the eye centre (seed 000: 10 mm), and the tip is placed ``standoff`` [m] before that
-    point along the beam. The beam is along the line RCM -> point under an RCM at
-    ``rcm_world`` (3,), a fixed world direction ``beam`` (3,) if given (a probe held upright),
-    else radial. T_world_eye: (4, 4) rigid.
+    Each sample's lateral position (eye-frame x, y) is projected along the visual axis onto
+    the eye's featureless retina; the beam line through that point (along the line RCM ->
+    point under an RCM at ``rcm_world`` (3,), a fixed world direction ``beam`` (3,) if given
+    (a probe held upright), else radial) meets the actual retina (pit, ONH, vessels, wires:
+    ``EyeSpec.surface``) at S, and the tip is placed ``standoff`` [m] before S along the beam:
+    what the fibre then measures. T_world_eye: (4, 4) rigid, where the scene puts the eye.
+    Raises ConfigurationError for a standoff below ``safety_margin`` [m].
     """
+    check_standoff(standoff, safety_margin)
     T_world_eye = as_transform(T_world_eye, "T_world_eye")
-    target = apply(T_world_eye, _on_sphere(p.xy, nominal_radius))
+    ref = _on_base(p.xy, eye)
+    R = T_world_eye[:3, :3]
     if rcm_world is not None:
-        beam = target - np.asarray(rcm_world, dtype=float)
+        b = ref - (np.asarray(rcm_world, dtype=float) - T_world_eye[:3, 3]) @ R
     elif beam is not None:
-        beam = np.broadcast_to(np.asarray(beam, dtype=float), target.shape).copy()
+        b = np.broadcast_to(np.asarray(beam, dtype=float) @ R, ref.shape).copy()
     else:
-        beam = target - T_world_eye[:3, 3]
-    beam /= np.linalg.norm(beam, axis=1, keepdims=True)
-    return target - standoff * beam, beam
+        b = ref.copy()
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    hit = _onto_retina(eye, ref, b)
+    return apply(T_world_eye, hit - standoff * b), b @ R.T
 
 
-def _on_sphere(xy: np.ndarray, radius: float) -> np.ndarray:
-    """Eye-frame points (N, 3) [m] below lateral positions xy (N, 2) on the sphere of
-    ``radius`` [m] about the eye centre (the fovea side, z < 0)."""
-    reach = float(np.max(np.linalg.norm(xy, axis=1)))
-    if not (np.isfinite(radius) and radius > reach):
-        raise ConfigurationError(f"nominal_radius: expected > {reach} m (the pattern's reach "
-                                 f"from the fovea), got {radius!r}")
-    return np.column_stack([xy, -np.sqrt(radius ** 2 - np.sum(xy ** 2, axis=1))])
+def check_standoff(standoff: float, safety_margin: float = SAFETY_MARGIN) -> None:
+    """Raise ConfigurationError unless 0 <= safety_margin <= standoff [m], both finite."""
+    if not (np.isfinite(safety_margin) and safety_margin >= 0):
+        raise ConfigurationError(f"safety_margin: expected a finite distance >= 0 m, got "
+                                 f"{safety_margin!r}")
+    if not (np.isfinite(standoff) and standoff > 0 and standoff >= safety_margin):
+        raise ConfigurationError(
+            f"standoff: expected >= the instrument's safety margin {safety_margin * 1e3:.3f} mm "
+            f"(the tip's clearance from the retina), got {standoff * 1e3:.3f} mm")
+
+
+def _on_base(xy: np.ndarray, eye: EyeSpec) -> np.ndarray:
+    """Eye-frame points (N, 3) [m] below lateral positions xy (N, 2) on the eye's featureless
+    retina (sphere or ellipsoid about the eye centre, the fovea side, z < 0)."""
+    a, b, c = eye.semi_axes if eye.semi_axes is not None else (eye.radius,) * 3
+    reach = float(np.max(np.sum((xy / np.array([a, b])) ** 2, axis=1)))
+    if not reach < 1.0:
+        raise ConfigurationError(f"pattern: expected lateral positions inside the eye (radius "
+                                 f"{eye.radius} m), got one at "
+                                 f"{float(np.max(np.linalg.norm(xy, axis=1)))} m")
+    return np.column_stack([xy, -c * np.sqrt(1.0 - np.sum((xy / np.array([a, b])) ** 2,
+                                                          axis=1))])
+
+
+def _onto_retina(eye: EyeSpec, ref: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Where the lines ref + t b (N, 3) (eye frame, b unit, pointing into the retina) cross
+    the actual retina: a root of its radial gap in t in [-BRACKET, BRACKET] by Illinois regula
+    falsi (bracketed, so it converges at the wires' step edges too)."""
+    def gap(t, i):                               # > 0 beyond the retina
+        return -eye.radial_gap(ref[i] + t[:, None] * b[i])
+
+    idx = np.arange(len(ref))
+    lo, hi = np.full(len(ref), -BRACKET), np.full(len(ref), BRACKET)
+    f_lo, f_hi = gap(lo, idx), gap(hi, idx)
+    if not (np.all(f_lo < 0) and np.all(f_hi > 0)):
+        bad = int(np.flatnonzero(~((f_lo < 0) & (f_hi > 0)))[0])
+        raise ConfigurationError(f"plan: expected every beam to cross the retina within "
+                                 f"{BRACKET * 1e3} mm of the pattern point, sample {bad} does "
+                                 f"not (grazing beam)")
+    t = hi.copy()
+    for _ in range(100):
+        if len(idx) == 0:
+            break
+        c = hi[idx] - f_hi[idx] * (hi[idx] - lo[idx]) / (f_hi[idx] - f_lo[idx])
+        f_c = gap(c, idx)
+        flip = f_c * f_hi[idx] < 0
+        lo[idx] = np.where(flip, hi[idx], lo[idx])
+        f_lo[idx] = np.where(flip, f_hi[idx], 0.5 * f_lo[idx])
+        hi[idx], f_hi[idx], t[idx] = c, f_c, c
+        idx = idx[(np.abs(f_c) > ROOT_TOL) & (np.abs(hi[idx] - lo[idx]) > ROOT_TOL)]
+    return ref + t[:, None] * b

@@ -2,6 +2,7 @@
 public entry points raise a SimError saying what was expected and what was given."""
 
 import ast
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -78,10 +79,16 @@ def test_trajectory_settings():
     with pytest.raises(errors.ConfigurationError, match=r"onh_xy: expected a finite \(2,\)"):
         pattern("T2", 300e-6, (1.0, 2.0, 3.0))
     p = pattern("T1", 300e-6, ONH)
-    with pytest.raises(errors.ConfigurationError, match="nominal_radius: expected > 0.007"):
-        plan(p, np.eye(4), nominal_radius=5e-3)
+    with pytest.raises(errors.ConfigurationError, match="pattern: expected lateral positions "
+                                                        "inside the eye"):
+        plan(p, dataclasses.replace(model_eye(), radius=5e-3), np.eye(4))
     with pytest.raises(errors.ConfigurationError, match="T_world_eye"):
-        plan(p, np.zeros((4, 4)))
+        plan(p, model_eye(), np.zeros((4, 4)))
+    with pytest.raises(errors.ConfigurationError, match="standoff: expected >= the instrument's "
+                                                        "safety margin 0.615 mm.*got 0.100 mm"):
+        plan(p, model_eye(), np.eye(4), standoff=0.1e-3)
+    with pytest.raises(errors.ConfigurationError, match="safety_margin: expected a finite"):
+        plan(p, model_eye(), np.eye(4), safety_margin=-1.0)
 
 
 def test_scene_and_robot_settings():

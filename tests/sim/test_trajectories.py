@@ -1,7 +1,10 @@
+import dataclasses
+
 import numpy as np
 import pytest
 
 from sim.errors import ConfigurationError, UnknownNameError
+from sim.eye import model_eye
 from sim.trajectories import SPACINGS, pattern, plan, spacing_value, subsample
 
 ONH = (4.0e-3, 0.3e-3)
@@ -64,14 +67,26 @@ def test_unknown_names():
 
 
 def test_plan_open_sky_and_under_an_rcm():
+    eye = dataclasses.replace(model_eye(), pit_depth=0.0, cup_depth=0.0, rim_height=0.0,
+                              vessel_height=0.0, wires=())               # a bare sphere
     p = pattern("T2", 300e-6, ONH)
     T = np.eye(4)
     T[:3, 3] = [0.1, 0.2, 0.05]
-    tips, beams = plan(p, T, standoff=3e-3)
+    tips, beams = plan(p, eye, T, standoff=3e-3)
     targets = tips + 3e-3 * beams
-    np.testing.assert_allclose(np.linalg.norm(targets - T[:3, 3], axis=1), 10e-3, rtol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(targets - T[:3, 3], axis=1), eye.radius,
+                               rtol=1e-9)
     np.testing.assert_allclose(np.linalg.norm(beams, axis=1), 1.0)
     rcm = T[:3, 3] + [0.0, -9e-3, 6e-3]
-    tips, beams = plan(p, T, standoff=3e-3, rcm_world=rcm)
+    tips, beams = plan(p, eye, T, standoff=3e-3, rcm_world=rcm)
     through = np.cross(tips - rcm, beams)                  # the beam line passes the RCM
     assert np.abs(through).max() < 1e-15
+
+
+def test_plan_follows_an_ellipsoidal_eye():
+    eye = dataclasses.replace(model_eye(), semi_axes=(11e-3, 10.5e-3, 9.356e-3))
+    p = pattern("T1", 300e-6, ONH)
+    tips, beams = plan(p, eye, np.eye(4), standoff=1e-3, beam=[0.0, 0.0, -1.0])
+    hit = tips + 1e-3 * beams
+    np.testing.assert_allclose(hit[:, :2], p.xy, atol=1e-12)         # straight down
+    np.testing.assert_allclose(eye.radial_gap(hit), 0.0, atol=1e-8)
