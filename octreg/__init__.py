@@ -9,17 +9,38 @@ from .calibration import AffineMap, calibration_positions, fit_affine_lm
 from .clouds import iioct_points
 from .cpd import NonrigidResult, cpd_nonrigid, transfer_displacements
 from .curvature import correct_curvature, target_sphere_center
-from .errors import (ConfigurationError, DegenerateFitError, InvalidCloudError,
-                     InvalidModelError, MissingLandmarkError, NeedleNotFoundError, OctregError,
-                     RegistrationFailedError, TooFewPointsError, TotalInternalReflectionError)
+from .errors import (
+                     ConfigurationError,
+                     DegenerateFitError,
+                     InvalidCloudError,
+                     InvalidModelError,
+                     MissingLandmarkError,
+                     NeedleNotFoundError,
+                     OctregError,
+                     RegistrationFailedError,
+                     TooFewPointsError,
+                     TotalInternalReflectionError,
+)
 from .icp import RegistrationResult, estimate_normals, icp_point_to_plane
 from .landmarks import Landmarks
+from .metrics import (
+                     chamfer_distance,
+                     crop_to_cylinder,
+                     mfme,
+                     nearest_distances,
+                     overlap_radius,
+                     target_registration_error,
+)
 from .needle import ThresholdTipDetector, TipDetection, TipDetector, locate_tip
+from .pipeline import (
+                     CPDConfig,
+                     ICPConfig,
+                     PipelineResult,
+                     RegistrationConfig,
+                     SurfaceCloud,
+                     register,
+)
 from .refraction import LocalSurface, dewarp, local_surface, snell_angle
-from .metrics import (chamfer_distance, crop_to_cylinder, mfme, nearest_distances,
-                      overlap_radius, target_registration_error)
-from .pipeline import (CPDConfig, ICPConfig, PipelineResult, RegistrationConfig, SurfaceCloud,
-                       register)
 from .segmentation import R_ZUP_OCT, cscan_surface, mscan_distances, to_zup
 from .sphere import Sphere, fit_sphere
 

@@ -35,6 +35,7 @@ _TILE_BATCH = 64           # tiles whose candidates are found together (bounds m
 _BLOCK_ENTRIES = 1 << 18   # float32 kernel entries per stacked product (fits a 2 MB cache)
 _EXPONENT_FLOOR = -100.0   # log2 floor of the kernel: keeps float32 products normal
 _TINY_SUM = 1e-18          # float32 kernel row sums below this are recomputed in float64
+_EXACT_ENTRIES = 1 << 20   # pairs per chunk of the float64 fallback (``exact_expectation``)
 
 
 @dataclass(frozen=True)
@@ -117,6 +118,29 @@ def expectation(T: np.ndarray, tiles: Tiles, sigma2: float, w: float,
     p1, px = acc[0, :M], acc[1:4, :M].T
     s2 = acc[4, :M] - 2 * np.sum(T * px, axis=1) + p1 * np.sum(T * T, axis=1)
     return Moments(p1, px - p1[:, None] * T, s2, pairs)
+
+
+def exact_expectation(T: np.ndarray, X: np.ndarray, sigma2: float, w: float) -> Moments:
+    """The same sums in float64 over every pair, each target row scaled by its largest kernel
+    entry (O(M N) work, chunked to <= _EXACT_ENTRIES entries): the fallback where the float32
+    tiles lose the exponent (sigma tiny beside a tile's radius: exp2 overflows)."""
+    M, N = len(T), len(X)
+    c = (2 * np.pi * sigma2) ** 1.5 * w / (1 - w) * M / N
+    p1, px, s2 = np.zeros(M), np.zeros((M, 3)), np.zeros(M)
+    step = max(1, _EXACT_ENTRIES // max(M, 1))
+    for start in range(0, N, step):
+        x = X[start:start + step]
+        D = np.sum((x[:, None, :] - T[None]) ** 2, axis=2)          # (n, M)
+        e = -D / (2 * sigma2)
+        top = e.max(axis=1, keepdims=True)
+        K = np.exp(e - top)
+        with np.errstate(over="ignore"):
+            outlier = c * np.exp(-top) if c > 0 else 0.0
+        P = K / (K.sum(axis=1, keepdims=True) + outlier)
+        p1 += P.sum(axis=0)
+        px += P.T @ x
+        s2 += np.sum(P * D, axis=0)
+    return Moments(p1, px - p1[:, None] * T, s2, M * N)
 
 
 def _coefficients(g: np.ndarray, shift: np.ndarray, cols) -> np.ndarray:

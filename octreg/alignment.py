@@ -34,8 +34,8 @@ def initial_alignment(src_points, src_landmarks: Landmarks, tgt_landmarks: Landm
     _require_landmarks(tgt_landmarks, "tgt_landmarks")
     sphere_src = as_sphere(sphere_src, "sphere_src")
     sphere_tgt = as_sphere(sphere_tgt, "sphere_tgt")
-    n_src = sphere_src.center - src_landmarks.fovea
-    n_tgt = sphere_tgt.center - tgt_landmarks.fovea
+    n_src = _fovea_to_centre(sphere_src, src_landmarks, "source")
+    n_tgt = _fovea_to_centre(sphere_tgt, tgt_landmarks, "target")
     _check_bowl(src, src_landmarks.fovea, n_src)
     R_tilt = rotation_between(n_src, n_tgt)                       # Rodrigues
     axis = n_tgt / np.linalg.norm(n_tgt)                          # the visual axis
@@ -47,6 +47,16 @@ def initial_alignment(src_points, src_landmarks: Landmarks, tgt_landmarks: Landm
     T[:3, :3] = R
     T[:3, 3] = tgt_landmarks.fovea - R @ src_landmarks.fovea      # foveas coincide
     return T
+
+
+def _fovea_to_centre(sphere: Sphere, lm: Landmarks, name: str) -> np.ndarray:
+    """n = c - p_f (eq. 4's axis); MissingLandmarkError when the fovea is at the centre."""
+    n = sphere.center - lm.fovea
+    if not np.linalg.norm(n) > 0:
+        raise MissingLandmarkError(
+            f"initial_alignment: expected the {name} fovea on the retina, away from its sphere "
+            f"centre, got the fovea at the centre {sphere.center} [m] (no visual axis)")
+    return n
 
 
 def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -67,7 +77,7 @@ def signed_angle_about(a: np.ndarray, b: np.ndarray, axis: np.ndarray) -> float:
     pa = a - (a @ axis) * axis
     pb = b - (b @ axis) * axis
     scale = max(np.linalg.norm(a), np.linalg.norm(b))
-    if min(np.linalg.norm(pa), np.linalg.norm(pb)) < 1e-6 * scale:
+    if min(np.linalg.norm(pa), np.linalg.norm(pb)) <= 1e-6 * scale:   # = 0: ONH at the fovea
         raise MissingLandmarkError(
             "initial_alignment: the ONH lies on the visual axis through the fovea, so the "
             "rotation about it is undetermined; expected an ONH away from the fovea")

@@ -23,8 +23,13 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from .errors import (ConfigurationError, DegenerateFitError, InvalidCloudError,
-                     InvalidModelError, TooFewPointsError)
+from .errors import (
+    ConfigurationError,
+    DegenerateFitError,
+    InvalidCloudError,
+    InvalidModelError,
+    TooFewPointsError,
+)
 from .validation import as_count, as_nonnegative, as_points
 
 MODELS = {"affine": 4, "similarity": 3}        # model -> minimum number of points

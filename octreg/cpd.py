@@ -42,7 +42,7 @@ from scipy.linalg.lapack import dpstrf
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
-from ._cpd_estep import Moments, expectation, make_tiles, single_threaded_blas
+from ._cpd_estep import Moments, exact_expectation, expectation, make_tiles, single_threaded_blas
 from .errors import ConfigurationError, DegenerateFitError, InvalidCloudError
 from .validation import as_count, as_nonnegative, as_points, as_positive, as_real
 
@@ -87,8 +87,11 @@ class NonrigidResult:
     """Outcome of ``cpd_nonrigid``.
 
     transformed: (M, 3) Y + G W [m]; displacement: (M, 3) G W [m]; iterations: EM iterations;
-    sigma2: final GMM variance [m^2]; converged: |delta sigma^2| <= tolerance before
-    max_iterations; kernel_rank: columns k of the factor of G; pair_fraction: share of the
+    sigma2: final GMM variance [m^2]; converged: sigma^2 = 0 (an exact fit), or
+    |delta sigma^2| <= tolerance before max_iterations with sigma^2 below the target's
+    per-coordinate variance
+    (a mixture as wide as the target has resolved no correspondence: far-apart clouds stall
+    the EM with delta sigma^2 ~ 0, which is not a registration); kernel_rank: columns k of the factor of G; pair_fraction: share of the
     M x N source-target pairs evaluated, mean over the iterations.
     """
 
@@ -127,7 +130,10 @@ def cpd_nonrigid(src, tgt, alpha: float | Sequence[float], beta: float,
         V = np.zeros_like(Y)
         iterations, diff, pairs = 0, np.inf, 0
         while iterations < max_iterations and diff > tolerance:
-            mom = expectation(Y + V, tiles, sigma2, float(w), len(X))
+            with np.errstate(over="ignore", invalid="ignore"):     # checked on the next line
+                mom = expectation(Y + V, tiles, sigma2, float(w), len(X))
+            if not _finite_moments(mom):                 # float32 exponents overflowed
+                mom = exact_expectation(Y + V, X, sigma2, float(w))
             # M-step (pycpd): B = P X - diag(P1) Y = s1 + diag(P1) (T - Y), T = Y + V
             B = mom.s1 + mom.p1[:, None] * V
             V_new = _deformation(L, pivots, mom.p1, B, alpha * sigma2)
@@ -136,8 +142,9 @@ def cpd_nonrigid(src, tgt, alpha: float | Sequence[float], beta: float,
             iterations, pairs = iterations + 1, pairs + mom.pairs
             if sigma2 == 0.0:
                 break
+    converged = sigma2 == 0.0 or (diff <= tolerance and sigma2 < _spread(X))
     return NonrigidResult(transformed=Y + V + origin, displacement=V, iterations=iterations,
-                          sigma2=sigma2, converged=bool(diff <= tolerance or sigma2 == 0.0),
+                          sigma2=sigma2, converged=bool(converged),
                           kernel_rank=len(Y) if L is None else L.shape[1],
                           pair_fraction=pairs / (iterations * len(X) * len(Y)))
 
@@ -186,6 +193,17 @@ def _initial_sigma2(X: np.ndarray, Y: np.ndarray) -> float:
         raise DegenerateFitError("cpd: expected clouds with some spread, got every source and "
                                  "target point at one position (sigma^2 = 0)")
     return float(sigma2)
+
+
+def _finite_moments(mom: Moments) -> bool:
+    return bool(np.isfinite(mom.p1).all() and np.isfinite(mom.s1).all()
+                and np.isfinite(mom.s2).all())
+
+
+def _spread(X: np.ndarray) -> float:
+    """Per-coordinate variance of the (N, 3) target about its mean [m^2]: the GMM variance
+    sigma^2 must fall below it for CPD to have resolved any correspondence."""
+    return float(np.mean(np.sum((X - X.mean(axis=0)) ** 2, axis=1)) / 3.0)
 
 
 def _kernel_is_identity(Y: np.ndarray, beta: float) -> bool:
@@ -259,9 +277,21 @@ def _deformation(L: np.ndarray | None, pivots: np.ndarray | None, p1: np.ndarray
         axes = np.flatnonzero(mu == m)
         Am = A if i == len(values) - 1 else A.copy()    # the last solve may consume A
         Am[np.diag_indices_from(Am)] += m
-        factor = cho_factor(Am, overwrite_a=True, check_finite=False)
+        factor = _cholesky(Am, m)
         GW[:, axes] = L @ cho_solve(factor, L.T @ B[:, axes], check_finite=False)
     return GW
+
+
+def _cholesky(A: np.ndarray, mu: float):
+    """cho_factor of the M-step matrix mu I + L^T diag(P1) L (positive definite in exact
+    arithmetic); DegenerateFitError when rounding leaves it indefinite (mu vanishing beside
+    the entries of L^T diag(P1) L)."""
+    try:
+        return cho_factor(A, overwrite_a=True, check_finite=False)
+    except np.linalg.LinAlgError:
+        raise DegenerateFitError(
+            f"cpd: expected a positive definite M-step, got a singular one at alpha sigma^2 = "
+            f"{mu:.3g} (alpha too small for these clouds, or coincident source points)") from None
 
 
 def _updated_sigma2(mom: Moments, step: np.ndarray) -> float:

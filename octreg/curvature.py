@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import OctregError, RegistrationFailedError
+from .errors import InvalidCloudError, OctregError, RegistrationFailedError
 from .sphere import Sphere, as_sphere
 from .validation import as_points, as_positive, as_vector3
 
@@ -46,7 +46,13 @@ def correct_curvature(points, sphere_src: Sphere, target_radius: float, fovea) -
     c_tgt = target_sphere_center(sphere_src, target_radius, fovea)
     u = _axis(sphere_src, fovea)
     d = c_src - p
-    d /= np.linalg.norm(d, axis=1, keepdims=True)          # line direction, toward c_src
+    norm = np.linalg.norm(d, axis=1, keepdims=True)
+    if not (norm > 0).all():
+        raise InvalidCloudError(
+            f"correct_curvature: expected points away from the OCT sphere centre {c_src} [m] "
+            f"(the line to it has no direction), got {int((norm == 0).sum())} at it (first "
+            f"at row {int(np.flatnonzero(norm == 0)[0])})")
+    d /= norm                                              # line direction, toward c_src
     j_src = c_src - sphere_src.radius * d                  # lower-hemisphere hit on S_oct
     j_tgt = _lower_intersection(c_src, d, c_tgt, target_radius, u)
     return p + (j_tgt - j_src)                             # eq. 3

@@ -9,7 +9,9 @@ reports fitness 1.0); it rebuilds its KD-tree on every call, where a coarse-to-f
 needs one tree built once; and with the paper's 20 µm correspondence distance it does not
 capture starting errors of a few hundred µm.
 
-One iteration is exactly open3d's: nearest target point within the correspondence distance for
+The problem is solved centred on the target centroid (the result folded back into T): far
+from the origin (km) open3d's normals and the rotation columns of eq. 6 lose their precision.
+One iteration is exactly open3d's on the centred clouds: nearest target point within the correspondence distance for
 every source point, linearised eq. 6 solved for (alpha, beta, gamma, tx, ty, tz), the update
 R_z(gamma) R_y(beta) R_x(alpha) applied on the left; the loop stops after ``max_iterations`` or
 when both the fitness and the inlier RMSE change by less than ``relative_fitness`` /
@@ -24,16 +26,23 @@ the source.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import open3d as o3d
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from .errors import ConfigurationError, RegistrationFailedError
-from .validation import (as_choice, as_count, as_nonnegative, as_points, as_positive,
-                         as_transform, transform_points)
+from .errors import ConfigurationError, DegenerateFitError, RegistrationFailedError
+from .validation import (
+    as_choice,
+    as_count,
+    as_nonnegative,
+    as_points,
+    as_positive,
+    as_transform,
+    transform_points,
+)
 
 _MIN_CORRESPONDENCES = 6
 _CORRESPONDENCE_BUDGET = 5000
@@ -82,7 +91,9 @@ class RegistrationResult:
     ascending (the residual change per metre of motion along each principal direction);
     condition_number: their max / min; weakest_direction: (6,) unit eigenvector of the smallest
     one — on a bare spherical cap, a rotation about the sphere centre; status: "ok", or why
-    ICP stopped early (only with on_failure="keep": T is then the last pose reached).
+    ICP stopped early (only with on_failure="keep": T is then the last pose reached; with too
+    few correspondences at T, information and singular values are 0, the condition number
+    inf and the weakest direction the first axis, every one being as weak).
     """
 
     T: np.ndarray
@@ -142,9 +153,21 @@ def icp_point_to_plane(src, tgt, T_init=None, max_distance: float = _D.max_dista
     src = as_points(src, "icp source", min_points=_MIN_CORRESPONDENCES)
     tgt = as_points(tgt, "icp target", min_points=max(_MIN_CORRESPONDENCES, 3))
     T = np.eye(4) if T_init is None else as_transform(T_init, "T_init")
+    # centred on the target centroid: normals and eq. 6 keep their precision far from the
+    # origin (km); T_target_source = D(ref) T_c D(-ref)
+    ref = tgt.mean(axis=0)
+    src, tgt, T = src - ref, tgt - ref, _translation(-ref) @ T @ _translation(ref)
     target = _prepare_target(tgt, cfg.normal_neighbours)
     T, iterations, status = _coarse_to_fine(src, target, T, cfg)
-    return _evaluate(src, target, T, cfg.max_distance, iterations, status)
+    res = _evaluate(src, target, T, cfg.max_distance, iterations, status)
+    return replace(res, T=_translation(ref) @ res.T @ _translation(-ref))
+
+
+def _translation(t: np.ndarray) -> np.ndarray:
+    """The (4, 4) translation by (3,) t [m]."""
+    D = np.eye(4)
+    D[:3, 3] = t
+    return D
 
 
 def _coarse_to_fine(src, target: _Target, T: np.ndarray, cfg: ICPConfig):
@@ -199,9 +222,20 @@ def estimate_normals(points, neighbours: int = ICPConfig.normal_neighbours) -> n
     """Unit normals (N, 3) of an (N, 3) cloud [m] by open3d's PCA over k nearest neighbours."""
     points = as_points(points, "estimate_normals points", min_points=3)
     neighbours = as_count(neighbours, "neighbours", 3)
+    _check_surface(points)
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     pcd.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(knn=neighbours))
     return np.asarray(pcd.normals).copy()
+
+
+def _check_surface(points: np.ndarray) -> None:
+    """DegenerateFitError for coincident or collinear points: open3d gives them the normal
+    (0, 0, 1) whatever their direction, a silent default."""
+    s = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
+    if not s[1] > 1e-9 * s[0]:
+        raise DegenerateFitError(f"estimate_normals: expected points spanning a surface, got "
+                                 f"{len(points)} coincident or collinear points (singular "
+                                 f"values {s})")
 
 
 def _prepare_target(tgt: np.ndarray, neighbours: int) -> _Target:
@@ -285,7 +319,14 @@ def _solve_update(a: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.ndarray:
     """Linearised eq. 6: minimise sum((R a + t - b)·n)^2; returns the 4x4 update."""
     J = _jacobian(a, n)
     r = np.einsum("ij,ij->i", a - b, n)
-    x, *_ = np.linalg.lstsq(J.T @ J, -J.T @ r, rcond=None)
+    try:
+        x, *_ = np.linalg.lstsq(J.T @ J, -J.T @ r, rcond=None)
+    except np.linalg.LinAlgError:
+        x = np.full(6, np.nan)
+    if not np.isfinite(x).all():
+        raise RegistrationFailedError(
+            f"icp: expected a finite update of eq. 6, got {x} from {len(a)} correspondences "
+            "(normal equations overflowed or singular beyond rounding)")
     update = np.eye(4)
     update[:3, :3] = Rotation.from_euler("ZYX", x[2::-1]).as_matrix()
     update[:3, 3] = x[3:]
@@ -303,12 +344,12 @@ def _evaluate(src, target, T, distance, iterations, status) -> RegistrationResul
         if status == "ok":
             raise RegistrationFailedError(message)
         return RegistrationResult(T, fitness, rmse, iterations, len(idx), np.zeros((6, 6)),
-                                  np.zeros(6), float("inf"), np.full(6, np.nan), status)
+                                  np.zeros(6), float("inf"), np.eye(6)[0], status)
     a = moved[ok]
     centroid = a.mean(axis=0)
     L = float(np.sqrt(np.mean(np.sum((a - centroid) ** 2, axis=1))))
     J = _jacobian(a - centroid, target.normals[idx])
-    J[:, :3] /= L
+    J[:, :3] /= L if L > 0 else 1.0                  # one point: rotation columns are 0
     H = J.T @ J
     evals, evecs = np.linalg.eigh(H)
     sv = np.sqrt(np.clip(evals, 0.0, None) / len(idx))

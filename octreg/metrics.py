@@ -7,6 +7,8 @@ otherwise count as misregistration.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -56,6 +58,7 @@ def chamfer_distance(a, b, crop_radius=None, axis_xy=None, cell: float = COVERAG
     """
     a = as_points(a, "chamfer a")
     b = as_points(b, "chamfer b")
+    as_positive(cell, "cell", "a finite cell side > 0 [m]")
     if crop_radius is not None:
         a, b = crop_to_cylinder(a, b, crop_radius, axis_xy, cell)
     d_ab = cKDTree(b).query(a, k=1, workers=-1)[0]
@@ -68,6 +71,7 @@ def crop_to_cylinder(a, b, crop_radius="auto", axis_xy=None, cell: float = COVER
     a = as_points(a, "crop a")
     b = as_points(b, "crop b")
     check_crop_radius(crop_radius, allow_none=False)
+    as_positive(cell, "cell", "a finite cell side > 0 [m]")
     axis = overlap_axis(a, b) if axis_xy is None else _axis_xy(axis_xy)
     radius = overlap_radius(a, b, axis, cell) if crop_radius == "auto" else float(crop_radius)
     if not radius > 0:
@@ -119,19 +123,34 @@ def coverage_radius(points: np.ndarray, axis_xy: np.ndarray, cell: float = COVER
     The x–y plane is cut into square cells of side ``cell`` centred on the axis; the radius is
     the distance from the axis to the nearest point of the nearest empty cell, less half a cell
     (an occupied cell may be covered only in part). A sparse part (T2's spiral, coils 1 mm
-    apart) does not count as coverage; a grid finer than the cell does.
+    apart) does not count as coverage; a grid finer than the cell does. Only the cells that can
+    hold the nearest empty one are formed (``_coverage_reach``): memory and work are O(N)
+    whatever the cell or a stray point's distance.
     """
     points, axis_xy = as_points(points, "coverage points"), _axis_xy(axis_xy)
     cell = as_positive(cell, "cell", "a finite cell side > 0 [m]")
-    rel = points[:, :2] - axis_xy
-    idx = np.floor(rel / cell + 0.5).astype(np.int64)
-    reach = int(np.abs(idx).max()) + 1
+    with np.errstate(over="ignore"):                 # a tiny cell: far indices overflow to inf
+        q = np.floor((points[:, :2] - axis_xy) / cell + 0.5)
+    reach = _coverage_reach(q, len(points))
+    idx = q[np.abs(q).max(axis=1) < reach].astype(np.int64)
     occupied = np.zeros((2 * reach + 1, 2 * reach + 1), dtype=bool)
     occupied[idx[:, 0] + reach, idx[:, 1] + reach] = True
     i, j = np.nonzero(~occupied)
     centre = np.column_stack([i - reach, j - reach]) * cell
     nearest = np.clip(np.abs(centre) - 0.5 * cell, 0.0, None)      # nearest point of the cell
     return float(max(np.linalg.norm(nearest, axis=1).min() - 0.5 * cell, 0.0))
+
+
+def _coverage_reach(q: np.ndarray, n: int) -> int:
+    """Half-width (cells) of the grid ``coverage_radius`` needs for (n, 2) cell indices q: one
+    ring beyond the farthest point (the whole cloud, as before), capped where the nearest empty
+    cell must lie. n points fill at most n cells, so some cell within Chebyshev ring k0,
+    (2 k0 + 1)^2 > n, is empty, its nearest point within sqrt(2) k0 cells; no cell beyond that
+    ring (+ a margin) can be nearer."""
+    k0 = (math.isqrt(n) - 1) // 2 + 1
+    cap = int(np.ceil(np.sqrt(2.0) * k0)) + 2
+    farthest = float(np.abs(q).max()) if len(q) else 0.0
+    return cap if farthest + 1 > cap else int(farthest) + 1
 
 
 def overlap_radius(a, b, axis_xy, cell: float = COVERAGE_CELL) -> float:

@@ -22,8 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .alignment import initial_alignment
-from .cpd import (CPDConfig, NonrigidResult, cpd_nonrigid, transfer_displacements,
-                  voxel_downsample)
+from .cpd import CPDConfig, NonrigidResult, cpd_nonrigid, transfer_displacements, voxel_downsample
 from .curvature import correct_curvature
 from .errors import ConfigurationError, InvalidCloudError
 from .icp import ICPConfig, RegistrationResult, icp_point_to_plane

@@ -23,8 +23,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .errors import (DegenerateFitError, InvalidCloudError, TooFewPointsError,
-                     TotalInternalReflectionError)
+from .errors import (
+    DegenerateFitError,
+    InvalidCloudError,
+    TooFewPointsError,
+    TotalInternalReflectionError,
+)
 from .validation import as_count, as_points, as_positive
 
 OCT_BEAM = np.array([0.0, 1.0, 0.0])    # parallel A-scans of the oct frame point along +V

@@ -19,6 +19,7 @@ steps:
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,6 +48,16 @@ class Sphere:
     inlier_fraction: float = 1.0
     inlier_rms: float = 0.0
 
+    def __post_init__(self):
+        object.__setattr__(self, "center", _sphere_center(self.center))
+        for name in ("radius", "rms", "inlier_fraction", "inlier_rms"):
+            value = getattr(self, name)
+            if not (isinstance(value, numbers.Real) and np.isfinite(value) and value >= 0) \
+                    or (name == "radius" and not value > 0):
+                bound = "> 0" if name == "radius" else ">= 0"
+                raise InvalidCloudError(f"Sphere.{name}: expected a finite real {bound}, "
+                                        f"got {value!r}")
+
     def residuals(self, points: np.ndarray) -> np.ndarray:
         """Signed radial residuals |p - c| - r of (N, 3) points [m]; positive outside."""
         return np.linalg.norm(np.asarray(points) - self.center, axis=1) - self.radius
@@ -74,7 +85,23 @@ def fit_sphere(points, robust: bool = True, max_iterations: int = 100) -> Sphere
         x = x + step
         if np.abs(step).max() < _STEP_TOL:
             break
+    if not (np.isfinite(x).all() and x[3] > 0):
+        raise DegenerateFitError(f"fit_sphere: expected the fit to converge to a finite "
+                                 f"sphere of radius > 0, got centre {x[:3]}, radius {x[3]}")
     return _summarise(p, x[:3], float(x[3]), weights, robust)
+
+
+def _sphere_center(center) -> np.ndarray:
+    """``center`` as a finite (3,) float64 array [m], else InvalidCloudError."""
+    try:
+        c = np.array(center, dtype=np.float64)
+    except (TypeError, ValueError):
+        c = np.full(1, np.nan)
+    if c.shape != (3,) or not np.isfinite(c).all():
+        raise InvalidCloudError(f"Sphere.center: expected a finite (3,) point [m], got "
+                                f"{center!r:.200}")
+    c.flags.writeable = False
+    return c
 
 
 def as_sphere(sphere, name: str) -> Sphere:
@@ -135,6 +162,11 @@ def _tukey_weights(res: np.ndarray) -> np.ndarray:
 def _summarise(p, center, radius, weights, robust) -> Sphere:
     res = np.linalg.norm(p - center, axis=1) - radius
     inliers = weights > 0 if robust else np.ones(len(p), dtype=bool)
+    if not inliers.any():
+        raise DegenerateFitError(
+            f"fit_sphere: expected points near one sphere, got none of {len(p)} within the "
+            f"robust band of the fit (radius {radius:.3g} m, rms {np.sqrt(np.mean(res ** 2)):.3g} "
+            "m): no sphere explains the points")
     return Sphere(
         center=center, radius=radius, rms=float(np.sqrt(np.mean(res ** 2))),
         inlier_fraction=float(inliers.mean()),

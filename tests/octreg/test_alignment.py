@@ -1,9 +1,15 @@
 import numpy as np
 import pytest
-
 from analytic import apply, grid_xy, rigid, rotation_angle_deg
-from octreg import (InvalidCloudError, Landmarks, MissingLandmarkError, OctregError, fit_sphere,
-                    initial_alignment)
+
+from octreg import (
+    InvalidCloudError,
+    Landmarks,
+    MissingLandmarkError,
+    OctregError,
+    fit_sphere,
+    initial_alignment,
+)
 from octreg.alignment import rotation_between, signed_angle_about
 from sim.eye import model_eye
 

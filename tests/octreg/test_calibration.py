@@ -2,10 +2,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from octreg.calibration import (AffineMap, InvalidModelError, calibration_positions,
-                                fit_affine_lm)
-from octreg.errors import (ConfigurationError, DegenerateFitError, InvalidCloudError, OctregError,
-                           TooFewPointsError)
+from octreg.calibration import AffineMap, InvalidModelError, calibration_positions, fit_affine_lm
+from octreg.errors import (
+    ConfigurationError,
+    DegenerateFitError,
+    InvalidCloudError,
+    OctregError,
+    TooFewPointsError,
+)
 
 VOXEL = np.array([3e-3 / 512, 3e-3 / 1024, 3e-3 / 512])      # seed 001 [m]
 LOWER, UPPER = np.array([0.2e-3, 2.0e-3, 0.2e-3]), np.array([2.8e-3, 2.5e-3, 2.8e-3])

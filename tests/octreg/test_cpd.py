@@ -9,8 +9,13 @@ import pytest
 import octreg._cpd_estep as estep
 import octreg.cpd as cpd
 from octreg.cpd import CPDConfig, cpd_nonrigid, transfer_displacements, voxel_downsample
-from octreg.errors import (ConfigurationError, DegenerateFitError, InvalidCloudError, OctregError,
-                           TooFewPointsError)
+from octreg.errors import (
+    ConfigurationError,
+    DegenerateFitError,
+    InvalidCloudError,
+    OctregError,
+    TooFewPointsError,
+)
 
 R_EYE, R_OCT = 9.356e-3, 20.6e-3      # iiOCT sphere; the flattened OCT before CC (seed 000)
 
@@ -244,3 +249,36 @@ def test_identity_kernel_path_equals_the_factored_path(clouds, monkeypatch, alph
     slow = cpd_nonrigid(src, tgt, alpha, 2e-6)
     assert fast.iterations == slow.iterations and fast.kernel_rank == slow.kernel_rank
     np.testing.assert_allclose(fast.transformed, slow.transformed, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("offset", [1e-2, 1e6])
+def test_clouds_far_apart_are_not_reported_converged(offset):
+    """1e6 m apart the EM stalls at once (sigma^2 ~ 3e11 m^2, delta sigma^2 ~ 0): that met the
+    tolerance test and said converged=True for a cloud left where it was. Converged now also
+    needs sigma^2 below the target's per-coordinate variance."""
+    tgt = np.random.default_rng(1).uniform(-1e-3, 1e-3, (60, 3))
+    far = cpd_nonrigid(tgt + offset, tgt, 3e8, 2e-6)
+    assert not far.converged
+    assert far.sigma2 > np.var(tgt, axis=0).mean()
+    near = cpd_nonrigid(tgt + 1e-5, tgt, 3e8, 2e-6)
+    assert near.converged and near.sigma2 < 1e-12
+
+
+def test_exact_expectation_agrees_with_the_tiles(clouds):
+    """The float64 fallback E-step against the float32 tiles where both hold."""
+    src, tgt = clouds
+    X, Y = tgt - tgt.mean(axis=0), src - tgt.mean(axis=0)
+    sigma2 = 1e-8
+    tiled = estep.expectation(Y, estep.make_tiles(X), sigma2, 0.1, len(X))
+    exact = estep.exact_expectation(Y, X, sigma2, 0.1)
+    for a, b in ((exact.p1, tiled.p1), (exact.s1, tiled.s1), (exact.s2, tiled.s2)):
+        assert np.abs(a - b).max() < 1e-4 * np.abs(a).max()       # float32 tiles: ~1e-6
+
+
+def test_tiny_sigma_beside_a_wide_tile_falls_back_to_float64_not_nan():
+    """Found by hypothesis: two points 5 m apart (one tile 2.5 m in radius) shifted 3.6 µm;
+    once sigma^2 ~ 1e-12 m^2 the float32 exponents of the tile overflowed: NaN transformed."""
+    src = np.array([[5.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    result = cpd_nonrigid(src, src + 3.55542785e-06, 3e8, 2e-6, max_iterations=20)
+    assert np.isfinite(result.transformed).all() and np.isfinite(result.sigma2)
+    assert np.abs(result.transformed - (src + 3.55542785e-06)).max() < 1e-7

@@ -1,9 +1,17 @@
 import numpy as np
 import pytest
-
 from analytic import cap, gaussian_pit, grid_xy
-from octreg import (ConfigurationError, InvalidCloudError, OctregError, RegistrationFailedError,
-                    correct_curvature, fit_sphere, target_sphere_center)
+
+from octreg import (
+    ConfigurationError,
+    InvalidCloudError,
+    OctregError,
+    RegistrationFailedError,
+    Sphere,
+    correct_curvature,
+    fit_sphere,
+    target_sphere_center,
+)
 from sim.eye import model_eye
 from sim.oct.fan import eye_from_display_grid
 
@@ -103,3 +111,15 @@ def test_fovea_missing_or_at_centre_raises():
         correct_curvature(p, s, R_IIOCT, None)
     with pytest.raises(OctregError, match="fovea"):
         correct_curvature(p, s, R_IIOCT, s.center)
+
+
+def test_point_at_the_sphere_centre_is_refused_not_nan():
+    """The line from the sphere centre to itself has no direction: it divided by zero."""
+    sphere = Sphere(center=np.zeros(3), radius=R_APPARENT, rms=0.0)
+    fovea = np.array([0.0, 0.0, -R_APPARENT])
+    points = np.array([[1e-3, 0.0, -0.99 * R_APPARENT], [0.0, 0.0, 0.0], fovea])
+    with pytest.raises(InvalidCloudError, match=r"away from the OCT sphere centre.*1 at it "
+                                                r"\(first at row 1\)"):
+        correct_curvature(points, sphere, R_IIOCT, fovea)
+    moved = correct_curvature(points[[0, 2]], sphere, R_IIOCT, fovea)
+    assert np.isfinite(moved).all()

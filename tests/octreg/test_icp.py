@@ -4,10 +4,17 @@ import inspect
 import numpy as np
 import open3d as o3d
 import pytest
-
 from analytic import apply, cap, grid_xy, rigid, rotation_angle_deg
-from octreg import (ConfigurationError, ICPConfig, InvalidCloudError, RegistrationFailedError,
-                    TooFewPointsError, estimate_normals, icp_point_to_plane)
+
+from octreg import (
+    ConfigurationError,
+    ICPConfig,
+    InvalidCloudError,
+    RegistrationFailedError,
+    TooFewPointsError,
+    estimate_normals,
+    icp_point_to_plane,
+)
 from sim.eye import model_eye
 
 EYE = model_eye()
@@ -79,20 +86,23 @@ def test_bare_cap_rotation_about_centre_is_unobservable():
 
 
 def test_agrees_with_open3d_registration_icp(eye_pair):
-    """Independent implementation: open3d's point-to-plane ICP, same normals and criteria."""
+    """Independent implementation: open3d's point-to-plane ICP, same normals and criteria, on
+    the problem centred on the target centroid as ours is."""
     tgt, src_true = eye_pair
     T_off = _about(FOVEA, np.deg2rad(0.1) * _axis([1, 0, 0]), [10e-6, -5e-6, 15e-6])
     src = apply(np.linalg.inv(T_off), src_true)
     ours = icp_point_to_plane(src, tgt, max_distance=100e-6, coarse_distance=None,
                               max_source_points=None, max_iterations=30, min_motion=0.0)
-    pcd_s = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src))
-    pcd_t = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(tgt))
-    pcd_t.normals = o3d.utility.Vector3dVector(estimate_normals(tgt))
+    c = tgt.mean(axis=0)
+    pcd_s = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(src - c))
+    pcd_t = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(tgt - c))
+    pcd_t.normals = o3d.utility.Vector3dVector(estimate_normals(tgt - c))
     ref = o3d.pipelines.registration.registration_icp(
         pcd_s, pcd_t, 100e-6, np.eye(4),
         o3d.pipelines.registration.TransformationEstimationPointToPlane(),
         o3d.pipelines.registration.ICPConvergenceCriteria(1e-6, 1e-6, 30))
-    assert np.abs(apply(ours.T, src) - apply(ref.transformation, src)).max() < 1e-9
+    T_ref = rigid([0, 0, 0], c) @ ref.transformation @ rigid([0, 0, 0], -c)
+    assert np.abs(apply(ours.T, src) - apply(T_ref, src)).max() < 1e-9
     assert ours.fitness == pytest.approx(ref.fitness, abs=1e-12)
     assert ours.rmse == pytest.approx(ref.inlier_rmse, rel=1e-9)
 
@@ -160,3 +170,35 @@ def test_far_apart_clouds_raise_instead_of_returning_identity(eye_pair):
 def test_estimate_normals_refuses_bad_neighbours(eye_pair, neighbours):
     with pytest.raises(ConfigurationError, match="neighbours"):
         estimate_normals(eye_pair[0], neighbours)
+
+
+@pytest.mark.parametrize("offset", [1e3, 1e4])
+def test_far_from_the_origin_gives_the_same_result_translated(offset):
+    """1-10 km from the origin the uncentred normals and eq. 6 lost their precision: no
+    correspondences. Centred, the result is the near-origin one translated, within this
+    problem's own accuracy (~0.7 µm on the fiducials: the cap leaves one rotation weak)."""
+    tgt = EYE.surface(grid_xy(3e-3, 101))
+    src_true = EYE.surface(grid_xy(2.9e-3, 80) + 13e-6)
+    T_true = _about(FOVEA, np.deg2rad(1.0) * _axis([1, 2, 0.5]), 100e-6 * _axis([1, -1, 1]))
+    src = apply(np.linalg.inv(T_true), src_true)
+    fid_tgt = EYE.surface(np.asarray(EYE.fiducials_xy)[:5] * 0.5)
+    fid_src = apply(np.linalg.inv(T_true), fid_tgt)
+    near = icp_point_to_plane(src, tgt, coarse_distance=320e-6)
+    o = offset * _axis([1.0, -0.7, 0.3])
+    far = icp_point_to_plane(src + o, tgt + o, coarse_distance=320e-6)
+    assert np.abs(apply(far.T, fid_src + o) - o - apply(near.T, fid_src)).max() < 1e-6
+    assert np.abs(apply(far.T, fid_src + o) - o - fid_tgt).max() < 2e-6
+    assert far.fitness == pytest.approx(near.fitness, abs=0.01)
+
+
+def test_overflowing_normal_equations_are_a_registration_failure():
+    """Found by hypothesis (a rare pose, not reproduced by seed): non-finite normal equations
+    of eq. 6 made numpy's lstsq raise LinAlgError ("SVD did not converge") out of ICP."""
+    import octreg.icp as icp
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(8, 3)) * 1e160
+    n = rng.normal(size=(8, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    with np.errstate(over="ignore", invalid="ignore"), \
+            pytest.raises(RegistrationFailedError, match="finite update of eq. 6"):
+        icp._solve_update(a, a + 1e150, n)

@@ -1,10 +1,18 @@
 import numpy as np
 import pytest
-
 from analytic import apply, grid_xy, rigid
-from octreg import (ConfigurationError, InvalidCloudError, TooFewPointsError, chamfer_distance,
-                    crop_to_cylinder, mfme, nearest_distances, overlap_radius,
-                    target_registration_error)
+
+from octreg import (
+    ConfigurationError,
+    InvalidCloudError,
+    TooFewPointsError,
+    chamfer_distance,
+    crop_to_cylinder,
+    mfme,
+    nearest_distances,
+    overlap_radius,
+    target_registration_error,
+)
 from octreg.metrics import coverage_radius
 
 
@@ -111,3 +119,66 @@ def test_bad_crop_settings_raise(kwargs, match):
     a, b = _planes()
     with pytest.raises(ConfigurationError, match=match):
         chamfer_distance(a, b, **kwargs)
+
+
+# --- bounded memory and work whatever the cloud or the cell (issue "Bad input") ------------
+
+def _coverage_reference(points, axis_xy, cell):
+    """The coverage radius on the whole grid out to the farthest point (the original
+    algorithm): an independent reference for clouds small enough to afford it."""
+    idx = np.floor((points[:, :2] - axis_xy) / cell + 0.5).astype(np.int64)
+    reach = int(np.abs(idx).max()) + 1
+    occupied = np.zeros((2 * reach + 1, 2 * reach + 1), dtype=bool)
+    occupied[idx[:, 0] + reach, idx[:, 1] + reach] = True
+    i, j = np.nonzero(~occupied)
+    centre = np.column_stack([i - reach, j - reach]) * cell
+    nearest = np.clip(np.abs(centre) - 0.5 * cell, 0.0, None)
+    return float(max(np.linalg.norm(nearest, axis=1).min() - 0.5 * cell, 0.0))
+
+
+def _scattered(n, seed, stray=None):
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(-3e-3, 3e-3, (n, 3))
+    p[:, 2] = 0.0
+    if stray is not None:
+        p[0] = stray
+    return p
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_coverage_radius_bit_identical_to_the_whole_grid(seed):
+    """The capped grid gives the whole grid's radius bit for bit, capped or not (a stray point
+    30-50 mm out caps it)."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 300))
+    p = rng.normal(0.0, rng.uniform(1e-4, 4e-3), (n, 3))
+    if seed % 2:
+        p[0, :2] = rng.uniform(30e-3, 50e-3, 2)
+    axis, cell = rng.uniform(-1e-3, 1e-3, 2), float(rng.uniform(5e-5, 2e-3))
+    assert coverage_radius(p, axis, cell) == _coverage_reference(p, axis, cell)
+
+
+def test_chamfer_auto_with_a_point_5m_away_stays_within_memory(memory_cap):
+    """A stray point 5 m out sized the dense grid by it: > 24 GB, the process killed."""
+    a, b = _scattered(2000, 1), _scattered(2000, 2)
+    clean = chamfer_distance(a, b, "auto", axis_xy=(0.0, 0.0))
+    b_stray = np.vstack([b, [[5.0, 0.0, 0.0]]])
+    assert chamfer_distance(a, b_stray, "auto", axis_xy=(0.0, 0.0)) == clean
+
+
+@pytest.mark.parametrize("cell", [1e-7, 1e-30, 5e-324])
+def test_tiny_cell_is_bounded_and_leaves_no_coverage(memory_cap, cell):
+    """cell = 1e-7 m needed 10^9 cells (> 30 s); now at most ~2 N cells: no cell that small
+    is covered, so the auto crop is refused with the library's error."""
+    a = _scattered(2000, 3)
+    assert coverage_radius(a, np.zeros(2), cell) == 0.0
+    with pytest.raises(InvalidCloudError, match="overlap radius 0"):
+        chamfer_distance(a, a, "auto", axis_xy=(0.0, 0.0), cell=cell)
+
+
+@pytest.mark.parametrize("crop", [None, 1e-3, "auto"])
+@pytest.mark.parametrize("cell", [0, 0.0, -1e-3, float("nan"), float("inf"), "0.5e-3", None])
+def test_bad_cell_is_a_configuration_error_with_or_without_the_crop(crop, cell):
+    a = _scattered(50, 4)
+    with pytest.raises(ConfigurationError, match="cell: expected a finite cell side > 0"):
+        chamfer_distance(a, a, crop, axis_xy=(0.0, 0.0), cell=cell)

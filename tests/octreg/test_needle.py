@@ -4,9 +4,15 @@ import numpy as np
 import pytest
 
 from octreg.errors import ConfigurationError, InvalidCloudError, OctregError
-from octreg.needle import (NeedleNotFoundError, ThresholdTipDetector, TipDetection, TipDetector,
-                           block_counts,
-                           flat_layer_mask, locate_tip)
+from octreg.needle import (
+    NeedleNotFoundError,
+    ThresholdTipDetector,
+    TipDetection,
+    TipDetector,
+    block_counts,
+    flat_layer_mask,
+    locate_tip,
+)
 
 SHAPE = (128, 256, 128)                                   # (U, V, W), a quarter of seed 001's
 FINE = np.array([3e-3 / 512, 3e-3 / 1024, 3e-3 / 512])    # seed 001 voxels: 0.75 mm field

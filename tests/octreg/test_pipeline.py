@@ -1,8 +1,15 @@
 import numpy as np
 import pytest
 
-from octreg import (ConfigurationError, ICPConfig, InvalidCloudError, Landmarks,
-                    RegistrationConfig, SurfaceCloud, register)
+from octreg import (
+    ConfigurationError,
+    ICPConfig,
+    InvalidCloudError,
+    Landmarks,
+    RegistrationConfig,
+    SurfaceCloud,
+    register,
+)
 from sim.eye import preset
 from sim.synthetic import PairSettings, make_pair
 

@@ -1,10 +1,21 @@
 import numpy as np
 import pytest
 
-from octreg.errors import (ConfigurationError, DegenerateFitError, InvalidCloudError, OctregError,
-                           TooFewPointsError)
-from octreg.refraction import (OCT_BEAM, TotalInternalReflectionError, dewarp, local_surface,
-                               refract, snell_angle)
+from octreg.errors import (
+    ConfigurationError,
+    DegenerateFitError,
+    InvalidCloudError,
+    OctregError,
+    TooFewPointsError,
+)
+from octreg.refraction import (
+    OCT_BEAM,
+    TotalInternalReflectionError,
+    dewarp,
+    local_surface,
+    refract,
+    snell_angle,
+)
 
 N_AIR, N_RETINA = 1.0, 1.33
 

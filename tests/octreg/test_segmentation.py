@@ -1,8 +1,15 @@
 import numpy as np
 import pytest
 
-from octreg import (R_ZUP_OCT, ConfigurationError, InvalidCloudError, cscan_surface,
-                    iioct_points, mscan_distances, to_zup)
+from octreg import (
+    R_ZUP_OCT,
+    ConfigurationError,
+    InvalidCloudError,
+    cscan_surface,
+    iioct_points,
+    mscan_distances,
+    to_zup,
+)
 
 
 def _volume():

@@ -1,11 +1,18 @@
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from analytic import cap, gaussian_pit, grid_xy
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.optimize import least_squares
 
-from analytic import cap, gaussian_pit, grid_xy
-from octreg import (ConfigurationError, DegenerateFitError, InvalidCloudError, TooFewPointsError,
-                    fit_sphere)
+from octreg import (
+    ConfigurationError,
+    DegenerateFitError,
+    InvalidCloudError,
+    Sphere,
+    TooFewPointsError,
+    fit_sphere,
+)
 from sim.eye import model_eye
 
 R_MODEL = 9.356e-3
@@ -97,3 +104,22 @@ def test_bad_settings_raise(kwargs):
     points = cap(R_MODEL, grid_xy(3e-3, 10), CENTER)
     with pytest.raises(ConfigurationError, match="expected"):
         fit_sphere(points, **kwargs)
+
+
+# --- a Sphere is valid by construction (issue "Bad input") ---------------------------------
+
+@pytest.mark.parametrize("center, radius", [
+    ([np.nan, 0.0, 0.0], 0.012), ([0.0, np.inf, 0.0], 0.012), ([0.0, 0.0], 0.012),
+    ("abc", 0.012), (None, 0.012), ([0.0, 0.0, 0.0], np.nan), ([0.0, 0.0, 0.0], np.inf),
+    ([0.0, 0.0, 0.0], 0.0), ([0.0, 0.0, 0.0], -0.012), ([0.0, 0.0, 0.0], "0.012")])
+def test_sphere_with_a_bad_centre_or_radius_is_refused_at_construction(center, radius):
+    """A NaN centre or radius used to flow through correct_curvature and initial_alignment."""
+    with pytest.raises(InvalidCloudError, match=r"Sphere\.(center|radius): expected a finite"):
+        Sphere(center=center, radius=radius, rms=0.0)
+
+
+def test_sphere_centre_is_a_read_only_float_copy():
+    c = [1, 2, 3]
+    s = Sphere(center=c, radius=1, rms=0.0)
+    assert s.center.dtype == np.float64 and not s.center.flags.writeable
+    assert s.residuals(np.array([[1.0, 2.0, 5.0]]))[0] == 1.0
