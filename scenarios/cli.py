@@ -7,6 +7,7 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from octreg import OctregError
@@ -17,7 +18,9 @@ from .io import versions, write_result
 
 RERUN_MODES = ("save", "spawn", "off")
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+# rich_markup_mode=None: help strings are plain text, so "[x,y,z]" or "[default: ...]" in them
+# is printed, not taken for markup
+app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
                   help="eyesim: simulation testbed for robot-assisted vitreoretinal surgery.")
 console = Console()
 err_console = Console(stderr=True)
@@ -59,7 +62,7 @@ def validate(files: list[Path] = typer.Argument(..., help="Scenario TOML files."
             console.print(f"[green]ok[/] {f}")
         except ScenarioError as exc:
             problems += 1
-            err_console.print(str(exc))
+            err_console.print(escape(str(exc)))
     if problems:
         raise typer.Exit(2)
 
@@ -71,10 +74,11 @@ def run_cmd(file: Path = typer.Argument(..., help="A scenario TOML file (registr
             seed: int = typer.Option(None, help="Override the scenario's seed."),
             set_: list[str] = typer.Option([], "--set", help="KEY=VALUE override "
                                                             "(repeatable)."),
-            rerun: str = typer.Option("off", help="Rerun recording: save, spawn or off.")):
+            rerun: str = typer.Option("off", help="Rerun recording: save, spawn or off."),
+            overwrite: bool = typer.Option(False, help="Replace the results a folder holds.")):
     """Run one scenario; write result.json (and recording.rrd): a registration (seed 000) or,
     for kind = "calibration", a calibration and targeting run (seed 001) with its report."""
-    _run_file(file, out, seed, set_, rerun, None)
+    _run_file(file, out, seed, set_, rerun, overwrite, None)
 
 
 @app.command()
@@ -83,34 +87,46 @@ def calibrate(file: Path = typer.Argument(..., help="A calibration scenario TOML
               seed: int = typer.Option(None, help="Override the scenario's seed."),
               set_: list[str] = typer.Option([], "--set", help="KEY=VALUE override "
                                                               "(repeatable)."),
-              rerun: str = typer.Option("off", help="Rerun recording: save, spawn or off.")):
+              rerun: str = typer.Option("off", help="Rerun recording: save, spawn or off."),
+              overwrite: bool = typer.Option(False, help="Replace the results a folder "
+                                                         "holds.")):
     """Seed 001: calibrate the OCT to the robot, reach the targets, write Tables I-II."""
-    _run_file(file, out, seed, set_, rerun, "calibration")
+    _run_file(file, out, seed, set_, rerun, overwrite, "calibration")
 
 
 def _run_file(file: Path, out: Path | None, seed: int | None, sets: list[str], rerun: str,
-              kind: str | None) -> None:
-    from .batch import Planned, run_one
-    from .overrides import apply_sets
-    from .schema import load
+              overwrite: bool, kind: str | None) -> None:
+    from .batch import Planned, check_unused, run_one
+    from .io import check_writable
 
     mode = _rerun_mode(rerun)
-    scn = load(file)
+    scn = _scenario(file, seed, sets)
     if kind is not None and scn.kind != kind:
         raise ConfigurationError(f"{file}: expected a scenario of kind {kind!r}, got "
                                  f"{scn.kind!r}")
-    if seed is not None:
-        scn = scn.model_copy(update={"seed": seed})
-    scn = apply_sets(scn, sets)
     out = out or Path("runs") / file.stem
+    check_writable(out)                          # before any simulation
+    check_unused([out], overwrite)
     kept = []
     with console.status(f"running {scn.name}") as status:
         row = run_one(Planned(file.stem, scn), out, _executor(scn, status, kept), mode)
     if row["status"].startswith("failed"):
-        err_console.print(f"[bold red]error:[/] {row['status']} (record: {out / 'result.json'})")
+        err_console.print(f"[bold red]error:[/] {escape(row['status'])} (record: "
+                          f"{escape(str(out / 'result.json'))})")
         raise typer.Exit(2)
     _print_run(scn, kept[0], out)
     console.print(f"wrote {out / 'result.json'}")
+
+
+def _scenario(file: Path, seed: int | None, sets: list[str]):
+    """The scenario of ``file`` with ``--seed`` and every ``--set`` applied and validated."""
+    from .overrides import apply_sets, with_value
+    from .schema import load
+
+    scn = load(file)
+    if seed is not None:
+        scn = with_value(scn, "seed", seed)
+    return apply_sets(scn, sets)
 
 
 def _executor(scn, status, kept: list):
@@ -152,7 +168,9 @@ def sweep(trajectory: str = typer.Option("T1,T2", help="Trajectories, comma-sepa
           cc: str = typer.Option("off,on", help="Curvature correction: off, on or both."),
           out: Path = typer.Option(Path("runs/sweep"), help="Output folder."),
           seed: int = typer.Option(None, help="Override every scenario's seed."),
-          rerun: str = typer.Option("off", help="Rerun recordings: save, spawn or off.")):
+          rerun: str = typer.Option("off", help="Rerun recordings: save, spawn or off."),
+          overwrite: bool = typer.Option(False, help="Replace the results of run folders that "
+                                                       "already hold some.")):
     """Seed 000's Table 1: T1/T2 x S1-S3 x CC off/on x both eyes, then report.md."""
     from .registration.report import write_report
     from .registration.sweep import plan_runs
@@ -161,7 +179,8 @@ def sweep(trajectory: str = typer.Option("T1,T2", help="Trajectories, comma-sepa
     runs = plan_runs(_filter(trajectory, spacing, eye, cc), seed)
     mode = _rerun_mode(rerun)
     rows = _with_progress("sweep", len(runs),
-                          lambda progress: run_sweep(runs, out, mode, progress=progress))
+                          lambda progress: run_sweep(runs, out, mode, progress=progress,
+                                                     overwrite=overwrite))
     _summary(rows, write_report(out))
 
 
@@ -183,31 +202,30 @@ def study(scenario: Path = typer.Option(..., help="The scenario file to study.")
                                                           "(repeatable)."),
           repeats: int = typer.Option(1, help="Seeds per value (seed, seed + 1, ...)."),
           seed: int = typer.Option(None, help="Override the scenario's seed."),
-          out: Path = typer.Option(Path("runs/study"), help="Output folder.")):
+          out: Path = typer.Option(Path("runs/study"), help="Output folder."),
+          overwrite: bool = typer.Option(False, help="Replace the results of run folders that "
+                                                       "already hold some.")):
     """One scenario, one key varied over values (and seeds): study.csv, study.md, study.png
     (e.g. seed 001's target error against the number of calibration points)."""
-    from .overrides import apply_sets, parse_assignment
-    from .schema import load
+    from .overrides import parse_assignment
     from .study import plan_study, run_study, write_study_report
 
     if len(vary) > 1:
         raise typer.BadParameter(f"a study varies one key, got {len(vary)}: {', '.join(vary)}; "
                                  "fix the others with --set KEY=VALUE or run one study per key",
                                  param_hint="--vary")
-    scn = load(scenario)
-    if seed is not None:
-        scn = scn.model_copy(update={"seed": seed})
-    scn = apply_sets(scn, set_)
+    scn = _scenario(scenario, seed, set_)
     key, values = parse_assignment(vary[0], many=True)
     runs = plan_study(scn, key, values, repeats)              # every scenario checked first
     rows = _with_progress("study", len(runs),
-                          lambda progress: run_study(runs, key, out, progress=progress))
+                          lambda progress: run_study(runs, key, out, progress=progress,
+                                                     overwrite=overwrite))
     _summary(rows, write_study_report(out, rows, key))
 
 
 @app.command()
 def fig8(alpha: str = typer.Option("2,0.0003,0.00005", help="CPD alphas per µm², "
-                                   "comma-separated; a bracketed x,y,z triple is per axis."),
+                                   "comma-separated; an [x,y,z] triple is per axis."),
          trajectory: str = typer.Option("T1", help="Trajectories, comma-separated."),
          spacing: str = typer.Option("S1", help="Spacings, comma-separated."),
          eye: str = typer.Option("model_eye", help="Eyes, comma-separated."),
@@ -215,7 +233,9 @@ def fig8(alpha: str = typer.Option("2,0.0003,0.00005", help="CPD alphas per µm�
          set_: list[str] = typer.Option([], "--set", help="KEY=VALUE fixed for every run "
                                                          "(repeatable)."),
          seed: int = typer.Option(None, help="Override every scenario's seed."),
-         out: Path = typer.Option(Path("runs/fig8"), help="Output folder.")):
+         out: Path = typer.Option(Path("runs/fig8"), help="Output folder."),
+         overwrite: bool = typer.Option(False, help="Replace the results of run folders that "
+                                                      "already hold some.")):
     """Seed 000's Fig. 8: nonrigid CPD over alpha beside CC + ICP; alpha.md and a slice
     through the fovea per run."""
     from .overrides import apply_sets, parse_assignment
@@ -229,7 +249,8 @@ def fig8(alpha: str = typer.Option("2,0.0003,0.00005", help="CPD alphas per µm�
     scenarios = [(stem, apply_sets(scn, set_)) for stem, scn in shipped(flt, seed)]
     runs = plan_alpha(scenarios, alphas, flt.cc[0])                 # every value checked
     rows = _with_progress("alpha", len(runs),
-                          lambda progress: run_alpha(runs, out, progress=progress))
+                          lambda progress: run_alpha(runs, out, progress=progress,
+                                                     overwrite=overwrite))
     _summary(rows, write_alpha_report(out, rows))
 
 
@@ -311,5 +332,5 @@ def main() -> None:
     try:
         app()
     except (OctregError, SimError, ScenarioError) as exc:
-        err_console.print(f"[bold red]error:[/] {exc}")
+        err_console.print(f"[bold red]error:[/] {escape(str(exc))}")
         sys.exit(2)

@@ -5,11 +5,14 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from .errors import ConfigurationError
 
 
 def _default(obj):
@@ -23,8 +26,27 @@ def _default(obj):
 
 
 def write_json(path: Path, data) -> Path:
-    """Write ``data`` as JSON to ``path`` atomically (temp file + rename); returns the path."""
-    text = json.dumps(data, indent=2, default=_default, allow_nan=True) + "\n"
+    """Write ``data`` as strict JSON to ``path`` atomically (temp file + rename); NaN and
+    infinite numbers, which strict parsers reject, are written as null. Returns the path."""
+    text = json.dumps(_finite(data), indent=2, default=_default, allow_nan=False) + "\n"
+    return atomic_write(path, text.encode())
+
+
+def _finite(obj):
+    """``obj`` with every non-finite float (also inside arrays) replaced by None."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _finite(obj.tolist())
+    if isinstance(obj, (float, np.floating)) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def write_text(path: Path, text: str) -> Path:
+    """A text file (report.md, study.md, ...) written whole or not at all."""
     return atomic_write(path, text.encode())
 
 
@@ -35,18 +57,41 @@ def write_npz(path: Path, **arrays) -> Path:
     return atomic_write(path, buf.getvalue())
 
 
-def write_result(folder: Path, figures: dict, status: str = "ok") -> Path:
-    """A finished run's result.json: its figures (the resolved scenario among them) and
-    status; the one writer of a run's result."""
-    return write_json(Path(folder) / "result.json", figures | {"status": status})
+def write_result(folder: Path, figures: dict, status: str = "ok", row: dict | None = None
+                 ) -> Path:
+    """A finished run's result.json: its figures (the resolved scenario among them), status
+    and its table row (tables are rebuilt from the run folders); the one writer of a run's
+    result."""
+    return write_json(Path(folder) / "result.json",
+                      figures | {"status": status, "row": row or {"status": status}})
 
 
-def write_failure(folder: Path, scn, exc: Exception) -> dict:
-    """A failed run's result.json (scenario, seed, status, error); returns its row cells."""
-    write_json(Path(folder) / "result.json", {"scenario": scn.model_dump(mode="json"),
-                                              "seed": scn.seed, "status": "failed",
-                                              "error": str(exc)})
-    return {"status": f"failed: {exc}"}
+def write_failure(folder: Path, scn, exc: Exception, labels: dict | None = None) -> dict:
+    """A failed run's result.json (scenario, seed, status, error, its table row, and the
+    files an earlier run left in the folder, kept); returns its row."""
+    folder = Path(folder)
+    row = (labels or {}) | {"status": f"failed: {exc}"}
+    kept = sorted(p.name for p in folder.iterdir() if p.name != "result.json") \
+        if folder.is_dir() else []
+    write_json(folder / "result.json", {"scenario": scn.model_dump(mode="json"),
+                                        "seed": scn.seed, "status": "failed",
+                                        "error": str(exc), "row": row,
+                                        "files_from_earlier_run": kept})
+    return row
+
+
+def check_writable(folder: Path) -> None:
+    """Refuse an output folder that cannot be written, before any work: ConfigurationError
+    naming the folder and why. Creates the folder."""
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".write-check.")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ConfigurationError(f"--out {folder}: expected a writable folder, got "
+                                 f"{exc.strerror or exc}") from None
 
 
 def write_csv(path: Path, rows: list[dict], columns=None) -> Path:

@@ -7,9 +7,12 @@ its own ``RecordingStream`` per run, so sweeps never mix runs. Everything is log
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
+
+from .errors import ConfigurationError, ScenarioError
 
 
 class NullRecorder:
@@ -41,12 +44,12 @@ class RerunRecorder(NullRecorder):
         self.rec = rr.RecordingStream("eyesim", recording_id=name)
         self.rrd_path = Path(rrd_path) if mode == "save" else None
         if mode == "spawn":
-            self.rec.spawn(port=port, default_blueprint=blueprint())
+            _spawn(self.rec, port)
         elif mode == "save":
-            Path(rrd_path).parent.mkdir(parents=True, exist_ok=True)
-            self.rec.save(str(rrd_path), default_blueprint=blueprint())
+            self.rrd_path.parent.mkdir(parents=True, exist_ok=True)
+            self.rec.save(str(self._partial), default_blueprint=blueprint())
         else:
-            raise ValueError(f"rerun mode: expected 'save' or 'spawn', got {mode!r}")
+            raise ConfigurationError(f"--rerun: expected 'save' or 'spawn', got {mode!r}")
         self.rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
 
     def mesh(self, path, vertices, faces, color=(200, 120, 110)):
@@ -74,15 +77,34 @@ class RerunRecorder(NullRecorder):
         self.rec.log(path, self._rr.TextDocument(markdown, media_type="text/markdown"),
                      static=True)
 
+    @property
+    def _partial(self) -> Path:
+        """Where a recording is written until its run has finished."""
+        return self.rrd_path.with_name(f".{self.rrd_path.name}.partial")
+
     def close(self):
+        """Finish the recording; a saved one replaces the folder's earlier recording."""
         self.rec.flush()
         self.rec.disconnect()
+        if self.rrd_path is not None:
+            os.replace(self._partial, self.rrd_path)
 
     def discard(self):
-        """Close and delete a half-written recording (the run failed)."""
+        """Close and delete the half-written recording (the run failed); an earlier recording
+        of the folder stays."""
         self.rec.disconnect()
         if self.rrd_path is not None:
-            self.rrd_path.unlink(missing_ok=True)
+            self._partial.unlink(missing_ok=True)
+
+
+def _spawn(rec, port: int) -> None:
+    """Stream to a viewer on ``port``, starting one if none listens."""
+    try:
+        rec.spawn(port=port, default_blueprint=blueprint())
+    except Exception as exc:          # the viewer is a separate program: any failure to start
+        raise ScenarioError(f"--rerun spawn: could not start or reach a Rerun viewer on port "
+                            f"{port} ({exc}); install the viewer (pip install rerun-sdk puts "
+                            f"`rerun` on PATH) or use --rerun save") from None
 
 
 def distance_colors(values, vmax: float | None = None) -> np.ndarray:

@@ -3,11 +3,23 @@ readable message per bad field that a pydantic error becomes."""
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict, ValidationError
+from typing import Annotated
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+# numpy's SeedSequence takes any integer >= 0; 64 bits is plenty and keeps it an int64
+Seed = Annotated[int, Field(ge=0, le=2**63 - 1)]
+Name = Annotated[str, Field(min_length=1, max_length=200)]
+
+
+def count(low: int, high: int):
+    """An int type bounded to [low, high] (grid sizes, iteration and point counts)."""
+    return Annotated[int, Field(ge=low, le=high)]
 
 
 def format_errors(exc: ValidationError, source: str) -> str:

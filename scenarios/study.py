@@ -23,6 +23,7 @@ import numpy as np
 from .batch import Planned, run_plan
 from .calibration.execute import executor as calibration_executor
 from .errors import ConfigurationError
+from .io import write_text
 from .overrides import with_value
 from .registration.execute import executor as registration_executor
 
@@ -32,13 +33,14 @@ REGISTRATION_FIGURES = ("mfme_um", "cd_um", "tre_um", "radius_oct_after_cc_mm")
 
 
 def plan_study(scn, key: str, values: list, repeats: int) -> list[Planned]:
-    """Every value and seed scn.seed + 0..repeats-1, labelled for study.csv."""
+    """Every value and seed s + 0..repeats-1 (s: the scenario's seed, or the value itself
+    when the key is ``seed``), labelled for study.csv."""
     if repeats < 1:
         raise ConfigurationError(f"--repeats: expected an integer >= 1, got {repeats}")
     runs = []
     for value in values:
         changed = with_value(scn, key, value)
-        for seed in range(scn.seed, scn.seed + repeats):
+        for seed in range(changed.seed, changed.seed + repeats):
             name = f"{key}={_tag(value)}_seed{seed}"
             runs.append(Planned(name, changed.model_copy(update={"seed": seed}),
                                 {"run": name, "key": key, "value": value, "seed": seed}))
@@ -50,14 +52,16 @@ def _tag(value) -> str:
 
 
 def run_study(runs: list[Planned], key: str, out: Path,
-              progress: Callable[[int, str], None] = lambda i, n: None) -> list[dict]:
+              progress: Callable[[int, str], None] = lambda i, n: None,
+              overwrite: bool = False) -> list[dict]:
     """Run every planned run; write out/<run>/result.json and out/study.csv; return rows.
     Registration runs share one Acquirer: a value that leaves the acquisition alone (an ICP
     or CPD setting) reuses the scene, the OCT volume and the iiOCT scans."""
     kind = runs[0].scenario.kind if runs else "registration"
     figures = CALIBRATION_FIGURES if kind == "calibration" else REGISTRATION_FIGURES
     columns = ("run", "key", "value", "seed", "status") + figures
-    return run_plan(runs, out, _executor(kind), "study.csv", columns, progress=progress)
+    return run_plan(runs, out, _executor(kind), "study.csv", columns, progress=progress,
+                    overwrite=overwrite)
 
 
 def _executor(kind: str):
@@ -100,7 +104,7 @@ def write_study_report(folder: Path, rows: list[dict], key: str) -> Path:
               "![study](study.png)"]
     _plot(summary, figures, key, folder / "study.png")
     out = folder / "study.md"
-    out.write_text("\n".join(lines) + "\n")
+    write_text(out, "\n".join(lines) + "\n")
     return out
 
 

@@ -14,6 +14,7 @@ from types import MappingProxyType
 
 import numpy as np
 
+from ..io import write_text
 from ..registration.report import fmt_number
 from .schema import TIP_SOURCES
 
@@ -161,7 +162,7 @@ def write_run_report(folder: Path, f: dict, pictures: list[str]) -> Path:
              tables_markdown(f), "", "## Calibration\n", calibration_markdown(f), "",
              *[f"![{p}]({p})" for p in pictures]]
     out = Path(folder) / "report.md"
-    out.write_text("\n".join(parts) + "\n")
+    write_text(out, "\n".join(parts) + "\n")
     return out
 
 

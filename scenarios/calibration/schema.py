@@ -16,7 +16,7 @@ from typing import Literal
 
 from pydantic import Field, model_validator
 
-from ..strict import Strict
+from ..strict import Name, Seed, Strict, count
 
 TIP_SOURCES = ("manual", "automatic")
 
@@ -24,32 +24,33 @@ TIP_SOURCES = ("manual", "automatic")
 class TargetSection(Strict):
     name: Literal["board", "retina"]
     n_targets: int = Field(10, ge=1, le=50)
-    above_hole_um: float = Field(50.0, ge=0.0)          # board: "slightly above the holes"
+    above_hole_um: float = Field(50.0, ge=0.0, le=1000.0)  # board: "slightly above the holes"
     subretinal_fraction: float = Field(0.8, gt=0.0, lt=1.0)   # retina: of ILM -> RPE (image)
-    margin_um: float = Field(250.0, ge=0.0)             # targets this far inside the field
+    margin_um: float = Field(250.0, ge=0.0, le=1400.0)  # targets this far inside the field
 
 
 class ScannerSection(Strict):
-    grid: tuple[int, int, int] = (512, 1024, 512)       # U x V x W voxels over 3 x 3.69 x 3 mm
+    # U x V x W voxels over 3 x 3.69 x 3 mm
+    grid: tuple[count(16, 2048), count(16, 4096), count(16, 2048)] = (512, 1024, 512)
     scan_law: Literal["fan", "tangent", "telecentric"] = "fan"
-    scan_length_mm: float = Field(150.0, gt=0.0)        # fan pivot above the target
-    snr_db: float = Field(40.0, gt=0.0)
+    scan_length_mm: float = Field(150.0, ge=5.0, le=10000.0)  # fan pivot above the target
+    snr_db: float = Field(40.0, gt=0.0, le=120.0)
 
 
 class CalibrationSection(Strict):
     n_points: int = Field(9, ge=4, le=64)
     model: Literal["affine", "similarity"] = "affine"
     band_fraction: float = Field(1 / 6, gt=0.0, le=0.6)  # of the depth range, above the target
-    clearance_um: float = Field(100.0, ge=0.0)          # lowest calibration tip above it
-    margin_um: float = Field(250.0, ge=0.0)             # from the U and W borders
+    clearance_um: float = Field(100.0, ge=0.0, le=3000.0)  # lowest calibration tip above it
+    margin_um: float = Field(250.0, ge=0.0, le=1400.0)  # from the U and W borders
 
 
 class TipsSection(Strict):
     sources: tuple[Literal["manual", "automatic"], ...] = TIP_SOURCES
-    manual_noise_um: float = Field(8.0, ge=0.0)         # annotator, per axis, 1 sigma
+    manual_noise_um: float = Field(8.0, ge=0.0, le=1000.0)  # annotator, per axis, 1 sigma
     threshold: int = Field(128, ge=1, le=255)           # automatic detector, uint8 level
     layers: Literal["first", "shadow"] = "first"        # its layer rule (octreg.needle)
-    layer_tolerance_um: float = Field(20.0, gt=0.0)     # depth band of that rule
+    layer_tolerance_um: float = Field(20.0, gt=0.0, le=1000.0)  # depth band of that rule
 
     @model_validator(mode="after")
     def _some_source(self):
@@ -60,21 +61,21 @@ class TipsSection(Strict):
 
 
 class ServoSection(Strict):
-    gain: float = Field(2.0, gt=0.0)                    # alpha of q_dot = alpha J+ (x_d - x)
-    tolerance_um: float = Field(1.0, gt=0.0)
+    gain: float = Field(2.0, gt=0.0, le=100.0)          # alpha of q_dot = alpha J+ (x_d - x)
+    tolerance_um: float = Field(1.0, gt=0.0, le=1000.0)
 
 
 class RefractionSection(Strict):
     dewarp: bool = True
-    n_tissue: float = Field(1.33, ge=1.0)               # the index dewarping assumes
+    n_tissue: float = Field(1.33, ge=1.0, le=3.0)       # the index dewarping assumes
 
 
 class CalibrationScenario(Strict):
     """One calibration and targeting run (seed 001)."""
 
-    name: str
+    name: Name
     kind: Literal["calibration"]
-    seed: int = 0
+    seed: Seed = 0
     target: TargetSection
     scanner: ScannerSection = ScannerSection()
     calibration: CalibrationSection = CalibrationSection()

@@ -88,12 +88,14 @@ class Acquirer:
         return _cloud(self._scan(specs, pattern("T1", SPACINGS["S1"], specs.scene.eye.onh)))
 
     def _scan(self, specs: RegistrationSpecs, p) -> IioctScan:
-        standoff = specs.trajectory.standoff
-        key = (specs.scene, specs.motion, specs.iioct, standoff, p.name, p.spacing, specs.seed)
+        t = specs.trajectory
+        key = (specs.scene, specs.motion, specs.iioct, t.standoff, t.safety_margin, p.name,
+               p.spacing, specs.seed)
         if key not in self._scans:
             self._scans[key] = scan(self.scene(specs), p, streams(specs.seed, STREAMS)["iioct"],
                                     mode=specs.motion.mode, rate=specs.iioct.rate_hz,
-                                    standoff=standoff, spec=specs.iioct)
+                                    standoff=t.standoff, spec=specs.iioct,
+                                    safety_margin=t.safety_margin)
         return self._scans[key]
 
 

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..batch import Planned, run_plan
+from ..io import write_text
 from ..overrides import with_value, with_values
 from .execute import executor
 from .figure import plot_slice
@@ -58,9 +59,11 @@ def _tag(a) -> str:
 
 
 def run_alpha(runs: list[Planned], out: Path,
-              progress: Callable[[int, str], None] = lambda i, n: None) -> list[dict]:
+              progress: Callable[[int, str], None] = lambda i, n: None,
+              overwrite: bool = False) -> list[dict]:
     """Every run (sharing one Acquirer: one simulation per scenario); rows to alpha.csv."""
-    return run_plan(runs, out, executor(), "alpha.csv", TABLE, progress=progress)
+    return run_plan(runs, out, executor(), "alpha.csv", TABLE, progress=progress,
+                    overwrite=overwrite)
 
 
 def write_alpha_report(folder: Path, rows: list[dict]) -> Path:
@@ -73,7 +76,7 @@ def write_alpha_report(folder: Path, rows: list[dict]) -> Path:
         lines += [f"## {stem}\n", _table(sel), "", f"![{stem}](fig8_{stem}.png)", ""]
         _plot(folder, stem, sel)
     out = folder / "alpha.md"
-    out.write_text("\n".join(lines) + "\n")
+    write_text(out, "\n".join(lines) + "\n")
     return out
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io import write_csv
+from ..io import write_csv, write_text
 
 TABLE1_KEYS = ("mfme_um_without_cc", "cd_um_without_cc", "mfme_um_with_cc", "cd_um_with_cc")
 TABLE1_HEAD = ("MFME w/o CC", "CD w/o CC", "MFME CC", "CD CC")
@@ -153,7 +153,7 @@ def write_report(folder: Path) -> Path:
              "## Curvature\n", radii_markdown(rows), "", "## Fig. 7: per-point distances\n",
              *_histograms(folder, rows), "## Runs\n", runs_markdown(rows)]
     out = folder / "report.md"
-    out.write_text("\n".join(parts) + "\n")
+    write_text(out, "\n".join(parts) + "\n")
     return out
 
 

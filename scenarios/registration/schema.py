@@ -5,11 +5,15 @@ The field defaults here are the scenario's defaults; ``scenarios.schema.load`` r
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
-from pydantic import Field
+from pydantic import Field, ValidationInfo, field_validator
 
-from ..strict import Strict
+from sim.trajectories import SAFETY_MARGIN
+
+from ..strict import Name, Seed, Strict, count
+
+Positive = Annotated[float, Field(gt=0.0)]
 
 
 class EyeSection(Strict):
@@ -26,30 +30,42 @@ class TrajectorySection(Strict):
     name: Literal["T1", "T2"]
     spacing: Literal["S1", "S2", "S3"]
     source: Literal["subsampled", "acquired"] = "subsampled"
-    speed_mm_s: float | None = Field(None, gt=0.0)   # None: spacing x rate (seed 000)
-    rate_hz: float = Field(40.0, gt=0.0)
+    speed_mm_s: float | None = Field(None, gt=0.0, le=100.0)   # None: spacing x rate
+    rate_hz: float = Field(40.0, gt=0.0, le=100000.0)
+    # the smallest standoff allowed: the iiOCT probe's end-face radius + the ONH cup and rim
+    # + robot repeatability, 0.615 mm (sources at sim.trajectories.SAFETY_MARGIN)
+    safety_margin_mm: float = Field(round(SAFETY_MARGIN / 1e-3, 9), ge=0.0, le=10.0)
     standoff_mm: float = Field(3.0, gt=0.0)
+
+    @field_validator("standoff_mm")
+    @classmethod
+    def _above_the_margin(cls, v: float, info: ValidationInfo) -> float:
+        margin = info.data.get("safety_margin_mm")
+        if margin is not None and v < margin:
+            raise ValueError(f"expected >= trajectory.safety_margin_mm = {margin} mm (the "
+                             f"probe's clearance from the retina)")
+        return v
 
 
 class IioctSection(Strict):
-    distance_noise_um: float = Field(5.0, ge=0.0)
+    distance_noise_um: float = Field(5.0, ge=0.0, le=1000.0)
 
 
 class OctSection(Strict):
-    grid: tuple[int, int] = (512, 128)
-    annotation_noise_um: float = Field(10.0, ge=0.0)
+    grid: tuple[count(8, 4096), count(2, 4096)] = (512, 128)    # fast x slow A-scans
+    annotation_noise_um: float = Field(10.0, ge=0.0, le=5000.0)
 
 
 class IcpSection(Strict):
-    max_distance_um: float = Field(20.0, gt=0.0)
-    max_iterations: int = Field(100, ge=1)
-    relative_rmse: float = Field(1e-6, gt=0.0)
+    max_distance_um: float = Field(20.0, gt=0.0, le=10000.0)
+    max_iterations: count(1, 10000) = 100
+    relative_rmse: float = Field(1e-6, gt=0.0, lt=1.0)
     # the schedule starts here and halves to max_distance (docs/notes.md#icp-coarse-schedule)
-    coarse_distance_um: float | None = Field(80.0, gt=0.0)
+    coarse_distance_um: float | None = Field(80.0, gt=0.0, le=10000.0)
     # target normals from this many neighbours: 10 keep the pit and the ONH on sparse clouds
     # (docs/notes.md#normals-on-sparse-clouds)
-    normal_neighbours: int = Field(10, ge=3)
-    max_source_points: int = Field(10000, ge=10)
+    normal_neighbours: count(3, 1000) = 10
+    max_source_points: count(10, 10_000_000) = 10000
     # too few correspondences: keep the pose reached (and say so) or fail the run
     on_failure: Literal["keep", "raise"] = "keep"
 
@@ -59,11 +75,11 @@ class CpdSection(Strict):
     findings of its Fig. 8 appear, docs/notes.md#cpd-units). A list [x, y, z] weights each
     axis (the lateral-penalised variant)."""
 
-    alpha_per_um2: float | tuple[float, float, float] = 0.0003
-    beta_um: float = Field(2.0, gt=0.0)
+    alpha_per_um2: Positive | tuple[Positive, Positive, Positive] = 0.0003
+    beta_um: float = Field(2.0, gt=0.0, le=1e5)
     w: float = Field(0.0, ge=0.0, lt=1.0)
-    spacing_um: float = Field(300.0, gt=0.0)
-    max_iterations: int = Field(100, ge=1)
+    spacing_um: float = Field(300.0, ge=10.0, le=10000.0)
+    max_iterations: count(1, 10000) = 100
 
 
 class PipelineSection(Strict):
@@ -91,9 +107,9 @@ class EvaluationSection(Strict):
 class Scenario(Strict):
     """One registration run (seed 000)."""
 
-    name: str
+    name: Name
     kind: Literal["registration"] = "registration"
-    seed: int = 0
+    seed: Seed = 0
     eye: EyeSection
     robot: RobotSection
     trajectory: TrajectorySection

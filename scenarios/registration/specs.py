@@ -35,7 +35,8 @@ class SceneSpec:
 @dataclass(frozen=True)
 class TrajectorySpec:
     """The iiOCT path: pattern name (T1/T2), spacing [m] (and its name S1-S3), whether the run
-    subsamples the dense S1 scan or acquires its own, tip speed [m/s], standoff [m]."""
+    subsamples the dense S1 scan or acquires its own, tip speed [m/s], standoff [m] from the
+    actual retina along the beam, and the smallest standoff allowed, safety_margin [m]."""
 
     name: str
     spacing_name: str
@@ -43,6 +44,7 @@ class TrajectorySpec:
     source: str
     speed: float
     standoff: float
+    safety_margin: float
 
 
 @dataclass(frozen=True)
@@ -118,7 +120,8 @@ def _trajectory(scn: Scenario) -> TrajectorySpec:
     spacing = SPACINGS[t.spacing]
     # seed 000: one A-scan per spacing at the iiOCT rate unless a speed is given
     speed = t.speed_mm_s * MM if t.speed_mm_s else spacing * t.rate_hz
-    return TrajectorySpec(t.name, t.spacing, spacing, t.source, speed, t.standoff_mm * MM)
+    return TrajectorySpec(t.name, t.spacing, spacing, t.source, speed, t.standoff_mm * MM,
+                          t.safety_margin_mm * MM)
 
 
 def _iioct(scn: Scenario, eye: EyeSpec) -> IioctSpec:

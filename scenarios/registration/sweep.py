@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from ..batch import Planned, run_plan
+from ..overrides import with_value
 from ..record import make_recorder
 from ..schema import load
 from ..shipped import REGISTRATION_FILES
@@ -47,7 +48,7 @@ def shipped(flt: SweepFilter, seed: int | None = None,
         if scn.eye.preset in flt.eyes and t.name in flt.trajectories \
                 and t.spacing in flt.spacings:
             out.append((path.stem, scn if seed is None else
-                        scn.model_copy(update={"seed": seed})))
+                        with_value(scn, "seed", seed)))
     return out
 
 
@@ -69,17 +70,22 @@ def _labels(scn: Scenario) -> dict:
 
 
 def sweep(runs: list[Planned], out: Path, rerun: str = "off",
-          progress: Callable[[int, str], None] = lambda i, name: None) -> list[dict]:
+          progress: Callable[[int, str], None] = lambda i, name: None,
+          overwrite: bool = False) -> list[dict]:
     """Run every planned run; write out/<name>/{result.json, distances.npz, slice.npz} and
     out/sweep.csv; returns the rows. ``progress(done, name)`` is called before each run."""
     out = Path(out)
     overview = make_recorder("save" if rerun != "off" else "off", "sweep", out / "sweep.rrd")
     plan = [replace(r, labels={"run": r.name} | r.labels) for r in runs]
     try:
-        return run_plan(plan, out, executor(), "sweep.csv", COLUMNS, rerun, progress,
-                        on_row=lambda row, i: _log_overview(overview, row, i))
-    finally:
-        overview.close()
+        rows = run_plan(plan, out, executor(), "sweep.csv", COLUMNS, rerun, progress,
+                        on_row=lambda row, i: _log_overview(overview, row, i),
+                        overwrite=overwrite)
+    except BaseException:
+        overview.discard()                      # the earlier sweep.rrd stays
+        raise
+    overview.close()
+    return rows
 
 
 def _log_overview(rec, row: dict, step: int) -> None:

@@ -141,7 +141,8 @@ def test_cd_reduction_of_a_row():
 
 
 def test_trajectory_reference_is_the_pipelines_own_figure():
-    scn = _reduced(load(REGISTRATION_FILES / "model_eye_T2_S3.toml"))
+    # full resolution: at the reduced grid this registration is marginal (docs/notes.md)
+    scn = load(REGISTRATION_FILES / "model_eye_T2_S3.toml")
     acquirer = Acquirer()
     dense = run(scn, acquirer)
     evaluation = scn.evaluation.model_copy(update={"reference": "trajectory"})
