@@ -15,6 +15,7 @@ origin is the RCM point); ``T_base_tip`` maps tip-frame points into the base fra
 
 from __future__ import annotations
 
+import math
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -118,7 +119,7 @@ class Kinematics:
 
     def clip(self, q) -> np.ndarray:
         """q clipped to the joint limits."""
-        return np.clip(np.asarray(q, dtype=float), self.lower, self.upper)
+        return np.minimum(np.maximum(np.asarray(q, dtype=float), self.lower), self.upper)
 
     def solve_ik(self, position, q0, direction=None, joints=None, tol: float = 1e-10,
                  direction_tol: float = 1e-9, max_iterations: int = 100,
@@ -134,12 +135,14 @@ class Kinematics:
         q = self.clip(q0)
         for it in range(max_iterations + 1):
             r, J = self._residual(q, target, z_target)
-            pos_err = float(np.linalg.norm(r[:3]))
-            dir_err = float(np.linalg.norm(r[3:])) if z_target is not None else 0.0
+            pos_err = _norm(r[:3])
+            dir_err = _norm(r[3:]) if z_target is not None else 0.0
             if pos_err <= tol and dir_err <= direction_tol:
                 return IKResult(q, pos_err, dir_err, it)
             Jc = J[:, cols]
-            step = Jc.T @ np.linalg.solve(Jc @ Jc.T + damping ** 2 * np.eye(len(r)), -r)
+            A = Jc @ Jc.T
+            A.flat[::len(r) + 1] += damping ** 2
+            step = Jc.T @ np.linalg.solve(A, -r)
             q_new = q.copy()
             q_new[cols] += step
             q_new = self.clip(q_new)
@@ -243,3 +246,7 @@ def _frame_id(model: pin.Model, name: str) -> int:
                        f"{[f.name for f in model.frames]}")
     return model.getFrameId(name)
 
+
+def _norm(v: np.ndarray) -> float:
+    """Euclidean norm of a 1-D vector, as np.linalg.norm computes it (without its overhead)."""
+    return math.sqrt(float(v @ v))

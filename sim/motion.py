@@ -4,11 +4,11 @@ A path is a polyline of tip waypoints (N, 3) [m] in the world frame, run at a co
 IK (pinocchio, warm-started along the path) turns tip positions into joint targets; then
 
 - physics mode: MuJoCo integrates the robot under its position servos. The setpoint of each
-  servo is the joint path interpolated linearly between IK knots (the path's corners and a
-  sample every KNOT_SPACING, ``knot_times``) and read ``kv / kp`` seconds ahead: velocity
-  feed-forward through the position setpoint, which cancels the servo's ramp lag. The controls
-  of a whole chunk of steps are computed at once and run by ``mujoco.rollout`` (no Python per
-  physics step).
+  servo is the joint path interpolated linearly between IK knots (a sample every KNOT_SPACING
+  and the waypoints where the path has turned by KNOT_TURN since the last, ``knot_times``)
+  and read ``kv / kp`` seconds ahead: velocity feed-forward through the position setpoint,
+  which cancels the servo's ramp lag. The controls of a whole chunk of steps are computed at
+  once and run by ``mujoco.rollout`` (no Python per physics step).
 - kinematic mode: the joints are set to the IK solutions at the sample times (no dynamics).
 
 Either way the rig sees the tip as a real one would: encoder readings (noise, quantisation) of
@@ -21,6 +21,7 @@ Cartesian controller is in ``servo_to``.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import mujoco
@@ -38,6 +39,7 @@ DEFAULT_SPEED = 2e-3        # [m/s] tip speed of the iiOCT scans (seed 000)
 DEFAULT_RATE = 50.0         # [Hz] iiOCT A-scan rate of GEYEDANCE (seed 000)
 MODES = ("physics", "kinematic")
 KNOT_SPACING = 0.2e-3       # [m] of path between IK knots of the physics-mode setpoint
+KNOT_TURN = np.radians(2.0)  # [rad] of path turning between IK knots at most (chord bow bound)
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
 
@@ -134,31 +136,67 @@ def solve_path(rig: Rig, positions: np.ndarray, times: np.ndarray,
     """IK (rig.spec.ik_joints) of world tip positions (K, 3) [m] along a path at times (K,)
     on ``kin`` (default rig.kin); each solve starts from the previous solutions extrapolated.
     Returns q (K, n)."""
-    kin = rig.kin if kin is None else kin
-    R, t = rig.T_world_base[:3, :3], rig.T_world_base[:3, 3]
-    targets = (positions - t) @ R
-    q = np.empty((len(targets), len(rig.spec.joint_names)))
-    guess = np.array(rig.spec.home if q0 is None else q0, dtype=float)
-    for k, target in enumerate(targets):
-        if k >= 2 and times[k - 1] > times[k - 2]:
-            ratio = (times[k] - times[k - 1]) / (times[k - 1] - times[k - 2])
-            guess = q[k - 1] + ratio * (q[k - 1] - q[k - 2])
-        try:
-            q[k] = kin.solve_ik(target, guess, joints=rig.spec.ik_joints).q
-        except UnreachableTargetError as err:
-            raise UnreachableTargetError(f"path at t = {times[k]:.3f} s: {err}") from None
-        guess = q[k]
-    return q
+    return PathIK(rig, positions, times, q0, kin).through(len(times) - 1)
+
+
+class PathIK:
+    """``solve_path`` solved in order on demand: ``through(k)`` extends the solutions to index
+    k, so a caller can consume them while later ones are still to come (the same solutions,
+    bit for bit, as one call)."""
+
+    def __init__(self, rig: Rig, positions: np.ndarray, times: np.ndarray,
+                 q0: np.ndarray | None = None, kin: Kinematics | None = None):
+        self.rig, self.kin = rig, rig.kin if kin is None else kin
+        R, t = rig.T_world_base[:3, :3], rig.T_world_base[:3, 3]
+        self.targets, self.times = (positions - t) @ R, times
+        self.q = np.empty((len(self.targets), len(rig.spec.joint_names)))
+        self.guess = np.array(rig.spec.home if q0 is None else q0, dtype=float)
+        self.solved = 0
+
+    def through(self, k: int) -> np.ndarray:
+        """The solutions (k + 1, n) of indices 0..k (solved now where not yet)."""
+        q, times = self.q, self.times
+        for j in range(self.solved, min(k + 1, len(q))):
+            if j >= 2 and times[j - 1] > times[j - 2]:
+                ratio = (times[j] - times[j - 1]) / (times[j - 1] - times[j - 2])
+                self.guess = q[j - 1] + ratio * (q[j - 1] - q[j - 2])
+            try:
+                q[j] = self.kin.solve_ik(self.targets[j], self.guess,
+                                         joints=self.rig.spec.ik_joints).q
+            except UnreachableTargetError as err:
+                raise UnreachableTargetError(f"path at t = {times[j]:.3f} s: {err}") from None
+            self.guess = q[j]
+        self.solved = max(self.solved, min(k + 1, len(q)))
+        return q[:k + 1]
 
 
 def knot_times(path: TimedPath, times: np.ndarray) -> np.ndarray:
-    """(K,) times [s] of the servo setpoint's IK knots in physics mode: the path's corners, its
-    end and a sample time every KNOT_SPACING of path (joint space is interpolated linearly in
-    between: exact on Cartesian stages; on the RCM robot the chord of a 0.2 mm knot interval
-    bows ~0.3 µm off the straight path at a 15 mm lever, L^2 / 8r with L = 0.2 mm)."""
+    """(K,) times [s] of the servo setpoint's IK knots in physics mode: the path's ends, a sample
+    time every KNOT_SPACING of path, and each waypoint where the path's accumulated turning
+    crosses a multiple of KNOT_TURN (so every corner sharper than KNOT_TURN). Joint space is
+    interpolated linearly in between, so the setpoint leaves the path by at most its chord's
+    bow: L * turn / 8 for an arc (L = 0.2 mm, turn <= 2 deg: 0.9 µm; the caps T1/T2 follow,
+    10 mm in radius, turn 1.15 deg per 0.2 mm: 0.5 µm), plus, on the RCM robot, the joint
+    chord's L^2 / 8r ~0.3 µm at a 15 mm lever."""
     sample_step = float(np.median(np.diff(times))) if len(times) > 1 else 1.0
     stride = max(1, int(KNOT_SPACING / (path.speed * sample_step) + 1e-9))
-    return np.union1d(np.append(times[::stride], times[-1]), path.times)
+    turning = np.floor(_accumulated_turn(path.waypoints) / KNOT_TURN)
+    bends = path.times[1:-1][np.diff(turning)[:-1] > 0]
+    return np.union1d(np.concatenate([times[::stride], [times[-1]], bends]),
+                      path.times[[0, -1]])
+
+
+def _accumulated_turn(waypoints: np.ndarray) -> np.ndarray:
+    """(N,) turning angle [rad] of a polyline summed from its start up to each waypoint (the
+    turn at waypoint k lies between segments k-1 -> k and k -> k+1)."""
+    acc = np.zeros(len(waypoints))
+    if len(waypoints) > 2:
+        seg = np.diff(waypoints, axis=0)
+        seg /= np.linalg.norm(seg, axis=1, keepdims=True)
+        acc[1:-1] = np.cumsum(np.arccos(np.clip(np.einsum("ij,ij->i", seg[:-1], seg[1:]),
+                                                -1.0, 1.0)))
+        acc[-1] = acc[-2]
+    return acc
 
 
 def _simulate(rig: Rig, path: TimedPath, times: np.ndarray, steps: np.ndarray,
@@ -166,12 +204,12 @@ def _simulate(rig: Rig, path: TimedPath, times: np.ndarray, steps: np.ndarray,
               eye_motion: EyeMotion | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     """Simulated joint positions (T, n) at the sample steps of a physics run of ``path``, the
     servos tracking IK on ``kin`` (default rig.kin), and the eye poses (T, 4, 4) (None
-    without ``eye_motion``)."""
+    without ``eye_motion``). Chunks of steps run on a thread (``mujoco.rollout`` releases the
+    GIL) while this one solves the IK knots of the next."""
     knot_t = knot_times(path, times)
-    knot_q = solve_path(rig, path.at(knot_t), knot_t, kin=kin)
+    ik = PathIK(rig, path.at(knot_t), knot_t, kin=kin)
     model, data = rig.model, mujoco.MjData(rig.model)
-    data.qpos[rig.qpos_adr] = knot_q[0]
-    data.ctrl[rig.actuator_ids] = knot_q[0]
+    data.qpos[rig.qpos_adr] = data.ctrl[rig.actuator_ids] = ik.through(0)[0]
     settle = 0 if eye_motion is None else eye_motion.start(model, data)
     mujoco.mj_forward(model, data)
     state = np.empty(mujoco.mj_stateSize(model, _STATE))
@@ -180,26 +218,51 @@ def _simulate(rig: Rig, path: TimedPath, times: np.ndarray, steps: np.ndarray,
     at = steps + settle                     # the samples' steps from the start of the rollout
     rows = np.empty((len(steps), len(state)))
     rows[at == 0] = state
-    ctrl = np.tile(data.ctrl, (chunk, 1))
-    for start in range(0, int(at[-1]), chunk):
-        n = min(chunk, int(at[-1]) - start)
-        t_ctrl = (start - settle + np.arange(n)) * model.opt.timestep
-        for j, (aid, lead) in enumerate(zip(rig.actuator_ids, rig.servo_lead)):
-            # held at the first knot while settling (t < 0), read ahead once the path runs
-            ctrl[:n, aid] = np.interp(np.where(t_ctrl < 0, t_ctrl, t_ctrl + lead), knot_t,
-                                      knot_q[:, j])
-        if eye_motion is not None:
-            ctrl[:n, eye_motion.eye.head_actuators] = eye_motion.head_controls(t_ctrl)
-        states = rollout.rollout(model, data, state, ctrl[None, :n],
-                                 initial_warmstart=data.qacc_warmstart[None].copy())[0][0]
-        here = (at > start) & (at <= start + n)        # state i is after step start + i + 1
-        rows[here] = states[at[here] - start - 1]
-        state = states[-1]
+    starts = list(range(0, int(at[-1]), chunk))
+    controls = _Controls(rig, ik, knot_t, data.ctrl, settle, eye_motion)
+    with ThreadPoolExecutor(1) as pool:
+        ctrl = controls(starts[0], min(chunk, int(at[-1]))) if starts else None
+        for i, start in enumerate(starts):
+            n = len(ctrl)
+            job = pool.submit(rollout.rollout, model, data, state, ctrl[None],
+                              initial_warmstart=data.qacc_warmstart[None].copy())
+            if i + 1 < len(starts):
+                ctrl = controls(starts[i + 1], min(chunk, int(at[-1]) - starts[i + 1]))
+            states = job.result()[0][0]
+            here = (at > start) & (at <= start + n)    # state i is after step start + i + 1
+            rows[here] = states[at[here] - start - 1]
+            state = states[-1]
     q = rows[:, qpos0 + rig.qpos_adr]
-    q[at == 0] = knot_q[0]
+    q[at == 0] = ik.q[0]
     if not np.all(np.isfinite(rows[:, qpos0:])):
         raise SimError("physics mode: the simulation diverged (non-finite joint positions)")
     return q, None if eye_motion is None else eye_motion.eye.from_states(rows, qpos0)
+
+
+class _Controls:
+    """The servo setpoints (n, nu) of a chunk of steps: each joint's IK knots interpolated
+    linearly, held at the first knot while settling (t < 0) and read ``servo_lead`` ahead once
+    the path runs; the knots are solved as far as the chunk reaches; the head's motion."""
+
+    def __init__(self, rig: Rig, ik: PathIK, knot_t: np.ndarray, ctrl0: np.ndarray,
+                 settle: int, eye_motion: EyeMotion | None):
+        self.rig, self.ik, self.knot_t, self.ctrl0 = rig, ik, knot_t, ctrl0.copy()
+        self.settle, self.eye_motion = settle, eye_motion
+        self.lead = float(np.max(rig.servo_lead, initial=0.0))
+
+    def __call__(self, start: int, n: int) -> np.ndarray:
+        dt = self.rig.model.opt.timestep
+        t_ctrl = (start - self.settle + np.arange(n)) * dt
+        reach = np.searchsorted(self.knot_t, t_ctrl[-1] + self.lead)
+        knot_q = self.ik.through(reach)
+        knot_t = self.knot_t[:len(knot_q)]
+        ctrl = np.tile(self.ctrl0, (n, 1))
+        for j, (aid, lead) in enumerate(zip(self.rig.actuator_ids, self.rig.servo_lead)):
+            ctrl[:, aid] = np.interp(np.where(t_ctrl < 0, t_ctrl, t_ctrl + lead), knot_t,
+                                     knot_q[:, j])
+        if self.eye_motion is not None:
+            ctrl[:, self.eye_motion.eye.head_actuators] = self.eye_motion.head_controls(t_ctrl)
+        return ctrl
 
 
 @dataclass(frozen=True)

@@ -133,9 +133,9 @@ def _join(name: str, spacing: float, parts) -> Pattern:
     xy = np.vstack(lines)
     length = float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum())
     return Pattern(name, spacing, xy,
-                   np.concatenate([np.full(len(l), i) for i, l in enumerate(lines)]),
-                   np.concatenate([np.full(len(l), r) for l, r in zip(lines, rows)]),
-                   np.concatenate([np.arange(len(l)) for l in lines]), length)
+                   np.concatenate([np.full(len(ln), i) for i, ln in enumerate(lines)]),
+                   np.concatenate([np.full(len(ln), r) for ln, r in zip(lines, rows)]),
+                   np.concatenate([np.arange(len(ln)) for ln in lines]), length)
 
 
 def plan(p: Pattern, eye: EyeSpec, T_world_eye: np.ndarray, standoff: float = 3e-3,

@@ -10,6 +10,7 @@ are hashable), so a setting added to the schema reaches every cached product tha
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import lru_cache
 
 import numpy as np
 
@@ -275,11 +276,18 @@ def shape_world(scn: Scenario) -> ShapeWorld:
 def _eyes(scn: Scenario) -> tuple[EyeSpec, EyeSpec]:
     """(the eye at the diagnostic OCT, the eye at surgery): the preset, shaped and changed as
     the scenario's world says (the preset itself where nothing changes it)."""
-    base, world = preset(scn.eye.preset), shape_world(scn)
+    return _drawn_eyes(scn.eye.preset, shape_world(scn), scn.seed)
+
+
+@lru_cache(maxsize=64)
+def _drawn_eyes(name: str, world: ShapeWorld, seed: int) -> tuple[EyeSpec, EyeSpec]:
+    """``_eyes`` of a preset in a shape world for a seed, drawn once per process (the runs of a
+    sweep share them)."""
+    base = preset(name)
     dilates = world.iop_change_mmhg != 0 and np.isfinite(world.rigidity)
     if world.shape_residual == 0 and world.blister_count == 0 and not dilates:
         return base, base
-    rng = streams(scn.seed, ("eye",), domain=EYE_DOMAIN)["eye"]
+    rng = streams(seed, ("eye",), domain=EYE_DOMAIN)["eye"]
     diagnosis = diagnosis_eye(base, world, rng)
     return diagnosis, surgery_eye(diagnosis, world, rng)
 

@@ -111,3 +111,44 @@ def test_unreachable_path_names_the_time():
     waypoints = np.array([tip, tip + [0.04, 0.0, 0.0]])                 # past the x travel
     with pytest.raises(UnreachableTargetError, match=r"t = \d+\.\d+ s.*µm off"):
         motion.drive(rig, waypoints, np.random.default_rng(0), mode="kinematic")
+
+
+def _cap_raster(radius=10e-3, side=10e-3, spacing=50e-6, lines=5):
+    """A raster on a sphere of ``radius`` (as the T1 cap), waypoints every ``spacing``."""
+    x = np.arange(-side / 2, side / 2 + 1e-12, spacing)
+    rows = [np.column_stack([x if k % 2 == 0 else x[::-1], np.full_like(x, y)])
+            for k, y in enumerate(np.linspace(-side / 2, side / 2, lines))]
+    xy = np.vstack(rows)
+    return np.column_stack([xy, radius - np.sqrt(radius ** 2 - np.sum(xy ** 2, axis=1))])
+
+
+def test_knots_keep_corners_and_bound_the_chord_bow():
+    path = motion.timed_path(_cap_raster())
+    times = np.arange(0.0, path.duration, 1 / 50.0)
+    knots = motion.knot_times(path, times)
+    corners = path.times[1:-1][np.abs(np.diff(path.waypoints[:, 1]))[1:] > 0]
+    assert np.isin(corners, knots).all()                 # the raster's turn-arounds
+    assert len(knots) < 0.5 * len(path.times)            # not every waypoint
+    setpoint = np.column_stack([np.interp(times, knots, path.at(knots)[:, k]) for k in range(3)])
+    bow = np.linalg.norm(setpoint - path.at(times), axis=1).max()
+    # a 10 mm cap turns 1.15 deg per 0.2 mm: bow L * turn / 8 = 0.5 µm (knot_times)
+    assert 0.1e-6 < bow < 0.6e-6
+
+
+def test_knots_at_every_sharp_turn_of_a_zigzag():
+    w = np.column_stack([np.arange(40) * 1e-4, (np.arange(40) % 2) * 1e-5, np.zeros(40)])
+    path = motion.timed_path(w)
+    knots = motion.knot_times(path, np.arange(0.0, path.duration, 0.02))
+    assert np.isin(path.times, knots).all()              # 11 deg turns > KNOT_TURN
+
+
+def test_physics_is_the_same_in_any_chunking():
+    """Chunks run on a thread while the next knots are solved: the run does not depend on
+    where the chunks break (state and warm start carried over)."""
+    rig = make_rig("rcm4dof", "iioct_probe", T_RCM)
+    path = motion.timed_path(serpentine(4e-3, 0.5e-3, np.zeros(3)))
+    steps = np.round(np.arange(int(path.duration * 50) + 1) / (50 * rig.model.opt.timestep))
+    steps = steps.astype(int)
+    runs = [motion._simulate(rig, path, steps * rig.model.opt.timestep, steps, chunk=c)[0]
+            for c in (2999, 20000, 10 ** 6)]
+    assert all(np.array_equal(runs[0], r) for r in runs[1:])
