@@ -9,9 +9,12 @@ targeting, statistics), with manual tips only (9 calibration + 1 planning + 10 t
 the count of the 90 s target) and as shipped (manual and automatic passes: 30 volumes).
 
     .venv/bin/python bench/bench_calibration_oct.py [--repeats 3] [--png DIR] [--skip-volumes]
+                                                    [--quick] [--json PATH]
 
 --png DIR writes calib_board_bscan.png and calib_retina_bscan.png (the B-scan through the
 needle tip, resampled to square pixels, the true displayed tip marked in green as in Fig. 4).
+--quick: the two volumes once each (no acquisition, no scenario); --json PATH: the figures as
+rows (bench/figures.py).
 """
 
 from __future__ import annotations
@@ -20,9 +23,10 @@ import argparse
 import time
 from pathlib import Path
 
-import sim  # noqa: F401  (headless rendering backend, before dm_control)
 import numpy as np
+from figures import Figure, write_json
 
+import sim  # noqa: F401  (headless rendering backend, before dm_control)
 from sim.calibration.render import image_at, render_calibration
 from sim.calibration.scene import TARGET_CENTER, build_calibration_scene, move_to
 from sim.calibration.truth import tip_truth
@@ -30,6 +34,7 @@ from sim.calibration.truth import tip_truth
 VOLUME_TARGET_S, ACQUISITION_TARGET_S = 3.0, 90.0
 N_CALIBRATION, N_TARGETS = 9, 10
 ABOVE_HOLE = 50e-6          # [m] targets "slightly above the holes" (seed 001, III-D)
+FIGURES: list[Figure] = []  # what --json writes, collected where it is printed
 
 
 def time_volume(target: str, tip_world, repeats: int, png: Path | None) -> None:
@@ -52,6 +57,9 @@ def time_volume(target: str, tip_world, repeats: int, png: Path | None) -> None:
     print(f"volume {target} + needle 512 x 1024 x 512 uint8{where}:")
     print(f"  median {np.median(times):.2f} s (min {min(times):.2f}, {repeats} runs)   "
           f"target <= {VOLUME_TARGET_S:.1f} s;  servo to the tip {servo.time:.2f} s simulated")
+    FIGURES.append(Figure("calibration", f"volume {target} + needle 512 x 1024 x 512: wall "
+                          f"(median of {repeats})", float(np.median(times)), "s",
+                          target=f"<= {VOLUME_TARGET_S:.0f} s"))
 
 
 def time_acquisition() -> None:
@@ -83,6 +91,8 @@ def time_acquisition() -> None:
     print(f"  total {total:.1f} s   target <= {ACQUISITION_TARGET_S:.0f} s   "
           f"(image_at {render_s:.1f} s, returns to base {servo_s:.1f} s); true tip error after "
           f"servo: mean {np.mean(errors) * 1e6:.2f} um, max {np.max(errors) * 1e6:.2f} um")
+    FIGURES.append(Figure("calibration", f"board acquisition, {N_CALIBRATION} + {N_TARGETS} "
+                          "volumes: wall", total, "s", target=f"<= {ACQUISITION_TARGET_S:.0f} s"))
 
 
 def time_scenario() -> None:
@@ -92,6 +102,7 @@ def time_scenario() -> None:
 
     scn = load(CALIBRATION_FILES / "board.toml")
     manual = scn.model_copy(update={"tips": scn.tips.model_copy(update={"sources": ("manual",)})})
+    first = None
     for label, s in (("manual tips only", manual), ("as shipped (manual + automatic)", scn)):
         t0 = time.perf_counter()
         f = run_calibration(s).figures
@@ -102,6 +113,11 @@ def time_scenario() -> None:
               f"<= {ACQUISITION_TARGET_S:.0f} s for 9 + 10 volumes   (calibration "
               f"{t['calibration']:.1f} s, targeting {t['targeting']:.1f} s); mean L2 {l2}, "
               f"true {f['mean_l2_um_true']:.1f} um")
+        anchor = ("board scenario, manual tips only", first) if first else (None, None)
+        FIGURES.append(Figure("calibration", f"board scenario, {label}, {f['n_volumes']} "
+                              "volumes: wall", total, "s", *anchor,
+                              "" if first else f"<= {ACQUISITION_TARGET_S:.0f} s"))
+        first = first or total
 
 
 def _calibration_points(scene) -> np.ndarray:
@@ -149,17 +165,28 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--png", type=Path, default=None)
     parser.add_argument("--skip-volumes", action="store_true")
+    parser.add_argument("--quick", action="store_true",
+                        help="the two volumes once each, no acquisition, no scenario")
+    parser.add_argument("--json", type=Path, default=None, help="write the figures here")
     args = parser.parse_args()
-    if not args.skip_volumes:
-        _volumes(args)
-    time_scenario()
+    if args.quick:
+        for target, tip in VOLUMES:
+            time_volume(target, tip, 1, args.png)
+    else:
+        if not args.skip_volumes:
+            _volumes(args)
+        time_scenario()
+    if args.json is not None:
+        write_json(FIGURES, args.json)
+
+
+VOLUMES = (("board", lambda s: s.volume_center + [0.2e-3, 0.0, 0.0]),
+           ("retina", lambda s: TARGET_CENTER + [0.1e-3, 0.0, -150e-6]))
 
 
 def _volumes(args) -> None:
-    time_volume("board", lambda s: s.volume_center + [0.2e-3, 0.0, 0.0], args.repeats,
-                args.png)
-    time_volume("retina", lambda s: TARGET_CENTER + [0.1e-3, 0.0, -150e-6], args.repeats,
-                args.png)
+    for target, tip in VOLUMES:
+        time_volume(target, tip, args.repeats, args.png)
     time_acquisition()
 
 

@@ -15,7 +15,10 @@ thread controls found, E-step threads, and `uptime` (the machine is shared: the 
 every figure; the header and footer print it).
 
     .venv/bin/python bench/bench_cpd.py [--repeats 7] [--skip-pycpd] [--skip-probreg]
-                                        [--skip-scaling]
+                                        [--skip-scaling] [--quick] [--json PATH]
+
+--quick: 2 repeats, without pycpd, probreg and the scaling runs; --json PATH: the figures as
+rows (bench/figures.py).
 
 alpha (regularisation, m^-2) is pycpd's alpha with points in metres. Seed 000 gives no unit;
 its largest alpha, 2, is pycpd's default (alpha = beta = 2), so its values are taken as for
@@ -45,6 +48,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from figures import Figure, write_json  # noqa: E402
+
 from octreg import cpd as octreg_cpd  # noqa: E402
 from sim.eye import model_eye  # noqa: E402
 
@@ -53,6 +58,8 @@ BETA, TOLERANCE = 2e-3, 1e-9          # [m], [m^2]
 ALPHAS_MM = (2.0, 0.0003, 0.00005)    # Fig. 8, coordinates in mm
 MAIN_ALPHA_MM = 0.0003                # seed 000's choice for the model eye (Fig. 8b)
 LATERAL_RATIO = 1e8                   # alpha_xy / alpha_z of the lateral-penalised row
+FIGURES: list[Figure] = []            # what --json writes, collected where it is printed
+OURS, EXACT = "eyesim cpd_nonrigid", "exact dense float64"
 
 
 def _grid(half: float, nx: int, ny: int) -> np.ndarray:
@@ -239,18 +246,24 @@ def main(repeats: int, skip_pycpd: bool, skip_probreg: bool, skip_scaling: bool)
     for name, res in rows.items():
         print(_row(name, res, ref["T"]))
     print(_target(rows["eyesim cpd_nonrigid"], rows["pycpd 2.0 DeformableRegistration"]))
+    _main_figures(rows)
     V = octreg_cpd.voxel_downsample(dense, 300e-6)
-    print(_row(f"eyesim, 3-D voxels (M = {len(V)})", run_isolated(
-        "eyesim cpd_nonrigid", V, X, MAIN_ALPHA_MM * 1e6, repeats),
-        run_isolated("exact dense float64", V, X, MAIN_ALPHA_MM * 1e6, 1)["T"]))
+    name, res = f"eyesim, 3-D voxels (M = {len(V)})", run_isolated(
+        "eyesim cpd_nonrigid", V, X, MAIN_ALPHA_MM * 1e6, repeats)
+    voxel_ref = run_isolated("exact dense float64", V, X, MAIN_ALPHA_MM * 1e6, 1)
+    print(_row(name, res, voxel_ref["T"]))
+    _wall(name, res, "its exact run", voxel_ref)
     lateral = octreg_cpd.lateral_alpha(MAIN_ALPHA_MM * 1e6, LATERAL_RATIO)
     lateral_ref = run_isolated("exact dense float64", Y, X, lateral, 1)
-    print(_row(f"eyesim, alpha_xy = {LATERAL_RATIO:g} alpha_z",
-               run_isolated("eyesim cpd_nonrigid", Y, X, lateral, repeats), lateral_ref["T"]))
+    name = f"eyesim, alpha_xy = {LATERAL_RATIO:g} alpha_z"
+    res = run_isolated("eyesim cpd_nonrigid", Y, X, lateral, repeats)
+    print(_row(name, res, lateral_ref["T"]))
+    _wall(name, res, "its exact run", lateral_ref)
     um = (MAIN_ALPHA_MM * 1e12, 2e-6)          # the same numbers read per µm² and in µm
-    print(_row("eyesim, alpha/beta read in µm", run_isolated(
-        "eyesim cpd_nonrigid", Y, X, um[0], repeats, (um[1],)),
-        run_isolated("exact dense float64", Y, X, um[0], 1, (um[1],))["T"]))
+    res = run_isolated("eyesim cpd_nonrigid", Y, X, um[0], repeats, (um[1],))
+    um_ref = run_isolated("exact dense float64", Y, X, um[0], 1, (um[1],))
+    print(_row("eyesim, alpha/beta read in µm", res, um_ref["T"]))
+    _wall("eyesim, alpha/beta read in µm", res, "its exact run", um_ref)
     print("(exact: the dense algorithm in this file; pycpd and probreg once each, probreg with "
           "the exact run's iteration count; its G is float32, which the M-step's "
           "(diag(P1) G + alpha sigma^2 I) amplifies at small alpha: it agrees to nm at alpha "
@@ -268,6 +281,38 @@ def main(repeats: int, skip_pycpd: bool, skip_probreg: bool, skip_scaling: bool)
         scaling(X)
     print(f"anchors: <= 0.5 s, >= 100x pycpd and <= 1 GiB here; seed 000 CPD 7.9-63.2 s (i5 "
           f"laptop); uptime now: {_uptime()}")
+
+
+def _median(res) -> float | None:
+    return None if isinstance(res, str) else float(np.median(res["times"]))
+
+
+def _wall(name: str, res, anchor: str, anchor_res, target: str = "") -> None:
+    """A median wall time figure of ``res`` beside ``anchor_res``'s (a run_isolated result;
+    a string: not run)."""
+    if isinstance(anchor_res, str):
+        anchor = f"{anchor} (not run: {anchor_res})"
+    FIGURES.append(Figure("cpd", f"{name}: wall (median)", _median(res), "s", anchor,
+                          _median(anchor_res), target))
+
+
+def _main_figures(rows: dict) -> None:
+    """The main comparison's figures: eyesim beside the exact algorithm, pycpd and probreg;
+    the speed-up over pycpd, peak RSS and agreement; the diagnostic rows beside eyesim."""
+    ours, ref = rows[OURS], rows[EXACT]
+    _wall(OURS, ours, EXACT, ref, "<= 0.5 s")
+    for name in ("pycpd 2.0 DeformableRegistration", "probreg 0.3 NonRigidCPD"):
+        _wall(f"{OURS} vs {name.split()[0]}", ours, name, rows[name])
+    pycpd = _median(rows["pycpd 2.0 DeformableRegistration"])
+    FIGURES.append(Figure("cpd", "speed-up over pycpd (its wall / eyesim's median)",
+                          None if pycpd is None else pycpd / _median(ours), "x",
+                          target=">= 100x"))
+    FIGURES.append(Figure("cpd", f"{OURS}: peak RSS", ours["rss"] / 2 ** 20, "MiB", EXACT,
+                          ref["rss"] / 2 ** 20, "<= 1024 MiB"))
+    FIGURES.append(Figure("cpd", f"{OURS}: max |difference| from exact", float(
+        np.abs(ours["T"] - ref["T"]).max() * 1e6), "µm"))
+    for name in ("eyesim, 1 E-step thread", "eyesim, exp2 kernel"):
+        _wall(name, rows[name], OURS, ours)
 
 
 def machine() -> str:
@@ -333,6 +378,10 @@ def scaling(X) -> None:
             path = "dense" if len(Y) <= octreg_cpd._DENSE_KERNEL_POINTS else "low rank"
             print(f"{beta * 1e3:8.1f} {len(Y):6d} {path:>8s} {info['rank']:5d} "
                   f"{info['residual']:9.1e} {t:7.2f} {t / first:7.2f} {res['load']:5.2f}")
+            if n == 90:
+                FIGURES.append(Figure("cpd", f"{len(Y)} nodes, beta {beta * 1e3:g} mm, 5 "
+                                      "iterations: wall", t, "s", "2 025 nodes", first,
+                                      "linear: ratio 4"))
     print("(issue 15, before: 2 000 vs 8 000 nodes 1.9 s vs 194 s; residual: bound of every "
           "entry of G - L L^T)")
 
@@ -351,6 +400,8 @@ def sweep(Y, ours: dict, refs: dict) -> None:
               f"{t.min():>7.3f} / {np.median(t):.3f} {ref['times'][0]:>8.1f} "
               f"{np.abs(ours[a_mm]['T'] - ref['T']).max() * 1e6:>11.4f} "
               f"{np.abs(ref['T'] - Y).max() * 1e3:>13.3f}")
+        if a_mm != MAIN_ALPHA_MM:                   # that one is the main row's
+            _wall(f"{OURS}, alpha {a_mm:g} mm^-2", ours[a_mm], EXACT, ref)
 
 
 def transfer(Y, dense, X, displacement) -> None:
@@ -359,6 +410,8 @@ def transfer(Y, dense, X, displacement) -> None:
     t0 = time.perf_counter()
     moved = octreg_cpd.transfer_displacements(dense, Y, displacement)
     dt = time.perf_counter() - t0
+    FIGURES.append(Figure("cpd", f"transfer to the dense OCT cloud ({len(dense)} points, k = 4)",
+                          dt, "s"))
     from scipy.spatial import cKDTree
     d, _ = cKDTree(X).query(moved)
     print(f"\ntransfer to the dense OCT cloud ({len(dense)} points, k = 4): {dt:.3f} s; "
@@ -382,5 +435,13 @@ if __name__ == "__main__":
     parser.add_argument("--skip-pycpd", action="store_true", help="pycpd takes ~70 s")
     parser.add_argument("--skip-probreg", action="store_true", help="probreg takes ~20 s")
     parser.add_argument("--skip-scaling", action="store_true", help="the 2 025 / 8 100-node runs")
+    parser.add_argument("--quick", action="store_true",
+                        help="2 repeats, no pycpd, probreg or scaling runs")
+    parser.add_argument("--json", type=Path, default=None, help="write the figures here")
     a = parser.parse_args()
+    if a.quick:
+        a.repeats = min(a.repeats, 2)
+        a.skip_pycpd = a.skip_probreg = a.skip_scaling = True
     main(a.repeats, a.skip_pycpd, a.skip_probreg, a.skip_scaling)
+    if a.json is not None:
+        write_json(FIGURES, a.json)

@@ -2,7 +2,9 @@
 starting 200 µm and 2° off), eyesim's coarse-to-fine ICP beside open3d's ``registration_icp``
 with seed 000's parameters (20 µm, 100 iterations, relative RMSE 1e-6), measured in one run.
 
-    .venv/bin/python bench/bench_icp.py [--seeds 5]
+    .venv/bin/python bench/bench_icp.py [--seeds 5] [--quick] [--json PATH]
+
+--quick: one seed; --json PATH: the figures as rows (bench/figures.py).
 
 Anchors: target <= 0.3 s here; seed 000 reports 5.29 s on an i5 laptop.
 """
@@ -19,6 +21,7 @@ import open3d as o3d
 from scipy.spatial.transform import Rotation
 
 sys.path.insert(0, str(Path(__file__).parent))
+from figures import Figure, write_json  # noqa: E402
 from icp_pair import make_icp_pair  # noqa: E402
 
 from octreg import RegistrationFailedError, estimate_normals, icp_point_to_plane  # noqa: E402
@@ -52,8 +55,14 @@ def errors(T, T_true, fid_src, fid_tgt):
     return float(np.sqrt(np.mean(e ** 2)) * 1e6), float(np.rad2deg(rot))
 
 
-def run(seeds: int) -> None:
-    rows = {name: [] for name in METHODS} | {"open3d from the true pose (noise floor)": []}
+OURS = "eyesim (coarse-to-fine, 10k subsample)"
+ANCHOR = "open3d registration_icp, paper parameters"
+FLOOR = "open3d from the true pose (noise floor)"
+
+
+def run(seeds: int) -> list[Figure]:
+    """Print the table; return its figures (wall and fiducial RMS medians, beside open3d)."""
+    rows = {name: [] for name in METHODS} | {FLOOR: []}
     for seed in range(seeds):
         src, tgt, T_true, fs, ft = make_icp_pair(np.random.default_rng(seed))
         for name, fn in METHODS.items():
@@ -65,7 +74,7 @@ def run(seeds: int) -> None:
             rows[name].append((time.perf_counter() - t0, *errors(T, T_true, fs, ft)))
         t0 = time.perf_counter()
         T = open3d_paper(src, tgt, T_true)
-        rows["open3d from the true pose (noise floor)"].append(
+        rows[FLOOR].append(
             (time.perf_counter() - t0, *errors(T, T_true, fs, ft)))
     print(f"ICP on {len(src)} OCT x {len(tgt)} iiOCT points, 10 µm noise, start 200 µm / 2° off, "
           f"{seeds} seeds (median [max])")
@@ -75,9 +84,20 @@ def run(seeds: int) -> None:
         cells = [f"{np.median(v[:, i]):.3f} [{v[:, i].max():.3f}]" for i in range(3)]
         print(f"{name:46s} {cells[0]:>14s} {cells[1]:>18s} {cells[2]:>16s}")
     print("anchors: target <= 0.3 s on this machine; seed 000: 5.29 s (i5-1245U)")
+    med = {name: np.median(np.array(vals), axis=0) for name, vals in rows.items()}
+    figs = [Figure("icp", f"{name}: wall (median of {seeds})", med[name][0], "s", ANCHOR,
+                   med[ANCHOR][0], "<= 0.3 s" if name == OURS else "")
+            for name in METHODS if name != ANCHOR]
+    return figs + [Figure("icp", f"{name}: fiducial RMS (median)", med[name][1], "µm", FLOOR,
+                          med[FLOOR][1]) for name in METHODS]
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=5)
-    run(parser.parse_args().seeds)
+    parser.add_argument("--quick", action="store_true", help="one seed")
+    parser.add_argument("--json", type=Path, default=None, help="write the figures here")
+    args = parser.parse_args()
+    figures = run(1 if args.quick else args.seeds)
+    if args.json is not None:
+        write_json(figures, args.json)

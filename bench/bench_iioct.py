@@ -4,7 +4,10 @@ modes, wall time printed beside the targets (<= 10 s kinematic, <= 60 s physics)
 M-scan rendering of the kinematic scan's samples (``render_mscan``) with the physical signal
 model off and with every effect on, beside its anchor (on <= 2 x off).
 
-    .venv/bin/python bench/bench_iioct.py [--render-only]   # --render-only: no physics mode
+    .venv/bin/python bench/bench_iioct.py [--render-only] [--quick] [--json PATH]
+
+--render-only (or --quick): no physics mode; --json PATH: the figures as rows
+(bench/figures.py).
 """
 
 from __future__ import annotations
@@ -12,8 +15,10 @@ from __future__ import annotations
 import argparse
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
+from figures import Figure, write_json
 
 import sim  # noqa: F401
 from sim.eye import preset
@@ -27,12 +32,16 @@ RENDER_ANCHOR = 2.0                       # every effect on costs at most 2 x th
 # every effect of sim.iioct_signal on, at the closed-sky (vitreous) values of the docs table
 EVERY_EFFECT = dict(beam_waist=20e-6, waist_distance=3e-3, attenuation=16.1,
                     axial_resolution=22e-6, speckle=True, noise_model="complex")
+FIGURES: list[Figure] = []            # what --json writes, collected where it is printed
 
 
 def main() -> None:
     args = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     args.add_argument("--render-only", action="store_true", help="skip the physics mode")
-    modes = ["kinematic"] if args.parse_args().render_only else list(TARGETS)
+    args.add_argument("--quick", action="store_true", help="the same as --render-only")
+    args.add_argument("--json", type=Path, default=None, help="write the figures here")
+    a = args.parse_args()
+    modes = ["kinematic"] if a.render_only or a.quick else list(TARGETS)
     scene = build_scene(preset("model_eye"), "sher", "iioct_probe")
     p = pattern("T1", 50e-6, scene.eye.onh)
     truth = None
@@ -45,8 +54,12 @@ def main() -> None:
         print(f"T1 S1 {mode:9s}: {len(s.motion.times)} records, {robot_time:.0f} s of robot time,"
               f" wall {wall:.2f} s (target <= {TARGETS[mode]:.0f} s); tip tracking error RMS "
               f"{np.sqrt(np.mean(err ** 2)) * 1e6:.2f} µm")
+        FIGURES.append(Figure("iioct", f"T1 S1 scan, {mode}: wall ({robot_time:.0f} s of robot "
+                              "time)", wall, "s", target=f"<= {TARGETS[mode]:.0f} s"))
         truth = truth or s.mscan.truth
     bench_render(truth.distance, truth.cos_incidence)
+    if a.json is not None:
+        write_json(FIGURES, a.json)
 
 
 def bench_render(distance: np.ndarray, cos_incidence: np.ndarray, repeats: int = 3) -> None:
@@ -64,6 +77,11 @@ def bench_render(distance: np.ndarray, cos_incidence: np.ndarray, repeats: int =
     print(f"render_mscan T1 S1: {len(distance)} A-scans x {off.n_pixels} px, effects off "
           f"{best['off']:.2f} s, every effect on {best['on']:.2f} s = {ratio:.2f} x "
           f"(anchor <= {RENDER_ANCHOR:.0f} x)")
+    FIGURES.append(Figure("iioct", "render_mscan T1 S1, effects off: wall (best)", best["off"],
+                          "s"))
+    FIGURES.append(Figure("iioct", "render_mscan T1 S1, every effect on: wall (best)",
+                          best["on"], "s", "render_mscan, effects off", best["off"],
+                          f"ratio <= {RENDER_ANCHOR:.0f}"))
 
 
 if __name__ == "__main__":

@@ -3,15 +3,18 @@
 the iiOCT probe, in kinematic and physics mode. Prints wall times beside the targets
 (kinematic <= 10 s, physics <= 60 s) and the tracking error against the commanded path.
 
-Run: ``.venv/bin/python bench/bench_motion.py`` (add ``--quick`` for a 1 mm spacing run).
+Run: ``.venv/bin/python bench/bench_motion.py`` (add ``--quick`` for a 1 mm spacing run,
+``--json PATH`` to write the figures as rows, bench/figures.py).
 """
 
 from __future__ import annotations
 
-import sys
+import argparse
 import time
+from pathlib import Path
 
 import numpy as np
+from figures import Figure, write_json
 
 from sim import motion
 from sim.robots import make_rig, rcm4dof
@@ -39,7 +42,9 @@ def rigs():
     return [("sher + iioct_probe", sher, sher_tip), ("rcm4dof + iioct_probe", rcm, np.zeros(3))]
 
 
-def run(spacing: float) -> None:
+def run(spacing: float) -> list[Figure]:
+    """Print the table; return its wall times (the targets hold at seed 000's spacing)."""
+    figures = []
     print(f"T1 grid {SIDE * 1e3:.0f} x {SIDE * 1e3:.0f} mm, spacing {spacing * 1e6:.0f} µm, "
           f"{motion.DEFAULT_SPEED * 1e3:.0f} mm/s, {motion.DEFAULT_RATE:.0f} Hz")
     for label, rig, center in rigs():
@@ -54,6 +59,10 @@ def run(spacing: float) -> None:
                   f"{driven.times[-1]:7.1f} s robot time   wall {wall:6.2f} s (target <= "
                   f"{target:.0f} s)   tip error RMS/max: truth {_rms(truth):.2f}/"
                   f"{truth.max() * 1e6:.2f} µm, measured {_rms(meas):.2f} µm")
+            figures.append(Figure("motion", f"{label}, {mode}, {spacing * 1e6:.0f} µm "
+                                  f"spacing: wall", wall, "s", target=f"<= {target:.0f} s"
+                                  if spacing == SPACING else ""))
+    return figures
 
 
 def _rms(e: np.ndarray) -> float:
@@ -61,4 +70,10 @@ def _rms(e: np.ndarray) -> float:
 
 
 if __name__ == "__main__":
-    run(1e-3 if "--quick" in sys.argv else SPACING)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="1 mm spacing")
+    parser.add_argument("--json", type=Path, default=None, help="write the figures here")
+    args = parser.parse_args()
+    figures = run(1e-3 if args.quick else SPACING)
+    if args.json is not None:
+        write_json(figures, args.json)

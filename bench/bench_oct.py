@@ -5,7 +5,9 @@ one on (correlated speckle, roll-off, anterior loss, vessel shadows), and ray th
 RaycastingScene (Embree) and eyesim's EmbreeCaster (Embree + float64 refinement), measured in
 one run.
 
-    .venv/bin/python bench/bench_oct.py [--repeats 3] [--pivot-sweep]
+    .venv/bin/python bench/bench_oct.py [--repeats 3] [--pivot-sweep] [--quick] [--json PATH]
+
+--quick: one repeat; --json PATH: the figures as rows (bench/figures.py).
 
 Anchors: one C-scan <= 1 s on this machine (2 cores); with every effect on <= 2x effects off.
 """
@@ -14,18 +16,29 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import sim  # noqa: F401  (headless rendering backend, before dm_control)
+
+# isort: split
 import mujoco
 import numpy as np
 import open3d as o3d
 from dm_control import mjcf
+from figures import Figure, write_json
 
 import octreg
 from sim.eye import model_eye, porcine
 from sim.eye_model import GROUP_RETINA, eye_mjcf
-from sim.oct import (SCANNER_PIVOT_DISTANCE, SURFACE_THRESHOLD, EmbreeCaster, find_geom,
-                     paraxial_pivot, render_cscan, scanner_for_eye)
+from sim.oct import (
+    SCANNER_PIVOT_DISTANCE,
+    SURFACE_THRESHOLD,
+    EmbreeCaster,
+    find_geom,
+    paraxial_pivot,
+    render_cscan,
+    scanner_for_eye,
+)
 from sim.oct.cast import group_mask
 
 TARGET_S = 1.0
@@ -34,6 +47,7 @@ TARGET_RATIO = 2.0
 # spot and the most lateral taps of the realistic presets)
 ALL_ON = dict(axial_resolution=5.5e-6, lateral_resolution=30e-6, rolloff_6db_depth=2.1e-3,
               anterior_loss_db=10.0, vessel_shadow_db=10.0)
+FIGURES: list[Figure] = []            # what --json writes, collected where it is printed
 
 
 def time_cscan(repeats: int) -> None:
@@ -55,6 +69,11 @@ def time_cscan(repeats: int) -> None:
               f" (min {min(t[1:]):.3f})   target <= {TARGET_S:.1f} s (effects off)")
     ratio = np.median(times["on"][1:]) / np.median(times["off"][1:])
     print(f"  on / off (medians) {ratio:.2f}   target <= {TARGET_RATIO:.1f}")
+    off, on = (float(np.median(times[k][1:])) for k in ("off", "on"))
+    FIGURES.append(Figure("oct", "C-scan, effects off: wall (median)", off, "s",
+                          target=f"<= {TARGET_S:.1f} s"))
+    FIGURES.append(Figure("oct", "C-scan, every effect on: wall (median)", on, "s",
+                          "C-scan, effects off", off, f"ratio <= {TARGET_RATIO:.1f}"))
     _errors(scans)
     _radii(scans["off"], physics, spec)
 
@@ -110,6 +129,9 @@ def ray_rates() -> None:
              "EmbreeCaster (Embree + float64 refine + capsules)": _caster(m, d, origin, dirs)}
     for name, rate in rates.items():
         print(f"  {name:52s} {rate / 1e6:6.2f} M rays/s")
+    embree = "open3d RaycastingScene (Embree, float32)"
+    FIGURES.extend(Figure("oct", f"rays: {name}", rate / 1e6, "M rays/s", embree,
+                          rates[embree] / 1e6) for name, rate in rates.items() if name != embree)
 
 
 def _best(fn, repeats: int = 3) -> float:
@@ -181,11 +203,15 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--pivot-sweep", action="store_true",
                         help="also print the apparent radii over pivot distances")
+    parser.add_argument("--quick", action="store_true", help="one repeat")
+    parser.add_argument("--json", type=Path, default=None, help="write the figures here")
     args = parser.parse_args()
-    time_cscan(args.repeats)
+    time_cscan(1 if args.quick else args.repeats)
     ray_rates()
     if args.pivot_sweep:
         pivot_sweep()
+    if args.json is not None:
+        write_json(FIGURES, args.json)
 
 
 if __name__ == "__main__":

@@ -70,8 +70,20 @@ class OctTruth:
 
     def world_to_image(self, points_world: np.ndarray, iterations: int = 30) -> np.ndarray:
         """oct-frame points (N, 3) [m] where world points (N, 3) [m] are displayed; NaN for
-        points no A-scan passes within 1 nm of (outside the scanned field)."""
+        points no A-scan passes within 1 nm of (outside the scanned field). Remembered per
+        input (the runs of a sweep ask for the same landmarks again)."""
         p = _points(points_world, "points_world")
+        key = (p.tobytes(), p.shape, iterations)
+        if key not in self._inverted:
+            self._inverted[key] = self._world_to_image(p, iterations)
+            self._inverted[key].setflags(write=False)
+        return self._inverted[key].copy()
+
+    @cached_property
+    def _inverted(self) -> dict:
+        return {}
+
+    def _world_to_image(self, p: np.ndarray, iterations: int) -> np.ndarray:
         fu, fw = self._initial_guess(p)
         R = self.T_world_scanner[:3, :3]
         for _ in range(iterations):
