@@ -66,18 +66,18 @@ def worker_pool(threads: int | None = None):
 def blas_controls() -> tuple:
     """(library path, symbol, setter) for each BLAS mapped into this process that exports a
     thread-count setter; setter(n) sets n threads and returns the previous count."""
-    return tuple(c for c in map(_control, _mapped_libraries()) if c is not None)
+    return tuple(c for c in map(_control, mapped_libraries()) if c is not None)
 
 
-def _mapped_libraries() -> tuple[str, ...]:
-    """Shared libraries in /proc/self/maps whose paths hold one of _LIBRARIES (sorted)."""
+def mapped_libraries(names: tuple[str, ...] = _LIBRARIES) -> tuple[str, ...]:
+    """Shared libraries in /proc/self/maps whose paths hold one of ``names`` (sorted)."""
     try:
         with open("/proc/self/maps") as maps:
             fields = [line.split(maxsplit=5) for line in maps]
     except OSError:                                  # not Linux: leave BLAS alone
         return ()
     paths = {f[5].strip() for f in fields if len(f) == 6 and ".so" in f[5]}
-    return tuple(sorted(p for p in paths if any(k in p.lower() for k in _LIBRARIES)))
+    return tuple(sorted(p for p in paths if any(k in p.lower() for k in names)))
 
 
 @functools.lru_cache(maxsize=None)

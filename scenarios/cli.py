@@ -176,7 +176,8 @@ def _run_table(f: dict) -> Table:
     t.add_column("figure")
     t.add_column("value", justify="right")
     t.add_row("world", str(f.get("world", "")))
-    for key in ("tre_um", "mfme_um", "cd_um", "cd_floor_um", "segmentation_error_um",
+    for key in ("tre_um", "tre_reach_um", "mfme_um", "cd_um", "cd_floor_um",
+                "segmentation_error_um",
                 "radius_iioct_mm", "radius_oct_before_cc_mm", "radius_oct_after_cc_mm",
                 "n_iioct_points", "acquisition_time_s", "eye_rotation_max_deg",
                 "rcm_deviation_max_um", "tracking_error_rms_um", "eye_motion_rms_um"):

@@ -22,6 +22,7 @@ from pathlib import Path
 
 from .backends import Schedule, WorkerError, groups, pickled
 from .runfolder import run_staged, write_failed
+from .threads import limit_threads, share
 
 
 class Pool:
@@ -30,6 +31,7 @@ class Pool:
 
     def __init__(self, workers: int, preload: tuple[str, ...] = ("scenarios.runfolder",)):
         self.workers, self.preload = workers, preload
+        self.threads = share(workers)              # BLAS / OpenMP threads per worker
 
     def run(self, tasks: list, execute, out: Path, rerun: str) -> Iterator[tuple[int, dict]]:
         blob = pickled(execute)
@@ -39,7 +41,7 @@ class Pool:
         slots = []
         try:
             for _ in range(min(self.workers, len(tasks))):
-                slots.append(_Slot(ctx, blob, out, rerun))
+                slots.append(_Slot(ctx, blob, out, rerun, self.threads))
             busy = {s for s in slots if s.give(schedule)}          # a run in flight each
             while busy:
                 ready = wait([s.conn for s in busy] + [s.proc.sentinel for s in busy])
@@ -60,12 +62,13 @@ class Pool:
 class _Slot:
     """One worker process, the run it is on, and its pipes."""
 
-    def __init__(self, ctx, blob: bytes, out: Path, rerun: str):
+    def __init__(self, ctx, blob: bytes, out: Path, rerun: str, threads: int):
         self.ctx, self.blob, self.out, self.rerun = ctx, blob, Path(out), rerun
+        self.threads = threads
         self.conn, child = ctx.Pipe()
         alive_r, self._alive_w = ctx.Pipe(duplex=False)
-        self.proc = ctx.Process(target=_worker, args=(child, alive_r, blob, str(out), rerun),
-                                daemon=True)
+        self.proc = ctx.Process(target=_worker, daemon=True,
+                                args=(child, alive_r, blob, str(out), rerun, threads))
         self.proc.start()
         child.close()
         alive_r.close()
@@ -103,7 +106,7 @@ class _Slot:
 
     def replace(self, schedule: Schedule) -> _Slot:
         """A new worker that goes on with this one's group."""
-        new = _Slot(self.ctx, self.blob, self.out, self.rerun)
+        new = _Slot(self.ctx, self.blob, self.out, self.rerun, self.threads)
         schedule.hand_over(self, new)
         return new
 
@@ -117,9 +120,11 @@ class _Slot:
         self._alive_w.close()
 
 
-def _worker(conn, alive, blob: bytes, out: str, rerun: str) -> None:
-    """Run what the driver sends until it goes away; a fresh executor per group of a share."""
+def _worker(conn, alive, blob: bytes, out: str, rerun: str, threads: int) -> None:
+    """Run what the driver sends until it goes away; a fresh executor per group of a share;
+    BLAS and OpenMP held to ``threads`` (``scenarios.threads``)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)        # the driver decides on Ctrl-C
+    limit_threads(threads)
     threading.Thread(target=_exit_with_driver, args=(alive,), daemon=True).start()
     execute = None
     while True:

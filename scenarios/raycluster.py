@@ -21,6 +21,7 @@ from pathlib import Path
 from .backends import Schedule, WorkerError, cores, groups, pickled
 from .errors import ConfigurationError
 from .runfolder import run_staged, write_failed
+from .threads import limit_threads
 
 
 def require_ray() -> None:
@@ -87,6 +88,7 @@ class _Worker:
 
     def __init__(self, blob: bytes, out: str, rerun: str):
         self.blob, self.out, self.rerun, self.execute = blob, Path(out), rerun, None
+        limit_threads(1)                        # its one CPU (num_cpus=1), as Ray's OMP default
 
     def run(self, planned, fresh: bool) -> dict:
         if fresh or self.execute is None:            # a restarted actor builds its own

@@ -33,7 +33,8 @@ from .registration.sweep import acquisition_key
 
 CALIBRATION_FIGURES = ("mean_l2_um_manual", "mean_l2_um_automatic", "mean_l2_um_true",
                        "rmse_um_manual", "rmse_um_automatic")
-REGISTRATION_FIGURES = ("tre_um", "mfme_um", "cd_um", "cd_floor_um", "radius_oct_after_cc_mm")
+REGISTRATION_FIGURES = ("tre_um", "tre_reach_um", "mfme_um", "cd_um", "cd_floor_um",
+                        "radius_oct_after_cc_mm")
 
 
 def plan_study(scn, key: str, values: list, repeats: int) -> list[Planned]:

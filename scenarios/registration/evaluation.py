@@ -10,6 +10,7 @@ segmentation error of the OCT surface and the annotation error of every landmark
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from octreg import PipelineResult, SurfaceCloud, chamfer_distance, to_zup
@@ -26,21 +27,45 @@ def true_fiducial_tre(result: PipelineResult, fiducials_source_true: np.ndarray,
 
 
 def truth_figures(result: PipelineResult, eye_truth, cscan, source_scale=None,
-                  T_measured_world: np.ndarray | None = None, oct_truth=None) -> dict:
+                  T_measured_world: np.ndarray | None = None, oct_truth=None,
+                  scan=None, T_mean: np.ndarray | None = None) -> dict:
     """tre_um: the mean true TRE of the fiducials; radius_true_mm: the eye's true radius.
     ``eye_truth``: the scene's EyeTruth (world frame); ``cscan``: the OCT C-scan (its truth
     maps world points into the image); source_scale: (3,) the factors the pipeline's source
     cloud was scaled by (z-up axes) against the true voxel size (None: 1); T_measured_world:
     the robot's measured frame (``measured_frame``; None: the world), where the registration
     maps to and where the robot would be sent; oct_truth: the EyeTruth (world) at the
-    diagnostic OCT if the eye changed before surgery (None: ``eye_truth``)."""
+    diagnostic OCT if the eye changed before surgery (None: ``eye_truth``).
+
+    tre_reach_um: the same against each fiducial where it was when the run's iiOCT ``scan``
+    passed nearest to it (``reach_positions``: a mobile eye that the instrument turns is not
+    at its mean pose ``T_mean`` where the instrument works); equal to tre_um for a fixed eye."""
     at_oct = eye_truth if oct_truth is None else oct_truth
     fid_oct = to_zup(cscan.truth.world_to_image(at_oct.fiducials))
     if source_scale is not None:
         fid_oct = fid_oct * np.asarray(source_scale)
     tre = true_fiducial_tre(result, fid_oct, in_frame(T_measured_world, eye_truth.fiducials))
+    reach = reach_positions(scan, T_mean, eye_truth.fiducials)
+    tre_reach = true_fiducial_tre(result, fid_oct, in_frame(T_measured_world, reach))
     return {"tre_um": float(tre.mean() * 1e6), "tre_um_per_fiducial": (tre * 1e6).tolist(),
+            "tre_reach_um": float(tre_reach.mean() * 1e6),
             "radius_true_mm": eye_truth.radius * 1e3}
+
+
+def reach_positions(scan, T_mean: np.ndarray | None, points: np.ndarray) -> np.ndarray:
+    """(K, 3) world points [m] given at the eye's mean pose ``T_mean`` (``eye_pose``), each
+    carried to the eye's pose at the record of the iiOCT ``scan`` whose exact retina hit lies
+    nearest to it: where the point was when the instrument was there. ``points`` unchanged for
+    a fixed eye (or no scan)."""
+    p = np.asarray(points, dtype=float)
+    poses = None if scan is None else scan.motion.truth.eye_poses
+    ok = None if poses is None else np.isfinite(scan.mscan.truth.distance)
+    if poses is None or T_mean is None or not ok.any():
+        return p
+    hits = scan.mscan.truth.points[ok]
+    nearest = cKDTree(hits).query(p)[1]
+    T = poses[ok][nearest] @ np.linalg.inv(T_mean)              # (K, 4, 4) mean -> then
+    return np.einsum("kij,kj->ki", T[:, :3, :3], p) + T[:, :3, 3]
 
 
 def true_fiducials(eye_truth) -> np.ndarray:

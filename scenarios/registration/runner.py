@@ -96,7 +96,8 @@ def run(scn: Scenario, acquirer: Acquirer | None = None, recorder=None) -> RunOu
     evaluation |= _shape_figures(res, distances, in_crop)
     oct_truth = acquirer.oct_truth(specs)            # the eye at the diagnostic OCT
     # the registration maps into the robot's measured frame: judge it there
-    evaluation |= truth_figures(res, at.truth, oct_cloud.cscan, scale, frame, oct_truth)
+    evaluation |= truth_figures(res, at.truth, oct_cloud.cscan, scale, frame, oct_truth,
+                                scan=target_cloud.scan, T_mean=at.T_world_eye)
     evaluation |= _floor_figures(specs, acquirer, oct_cloud, reference, crop_radius,
                                  target.landmarks.fovea, frame, at)
     evaluation |= annotation_figures(source, target, at.truth, oct_cloud.cscan, frame,

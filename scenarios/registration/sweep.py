@@ -27,7 +27,7 @@ from .execute import executor
 from .schema import Scenario
 
 COLUMNS = ("run", "eye", "trajectory", "spacing", "cc", "world", "seed", "status", "tre_um",
-           "mfme_um", "cd_um", "cd_floor_um", "segmentation_error_um",
+           "tre_reach_um", "mfme_um", "cd_um", "cd_floor_um", "segmentation_error_um",
            "cd_um_trajectory", "crop_radius_mm", "evaluation_reference",
            "radius_iioct_mm", "radius_oct_before_cc_mm", "radius_oct_after_cc_mm",
            "n_iioct_points", "acquisition_time_s", "eye_rotation_max_deg",

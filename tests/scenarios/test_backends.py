@@ -380,3 +380,25 @@ def test_table1_over_seeds_gives_mean_ci_median_iqr_and_failed_share(tmp_path):
     assert float(first["cd_um_with_cc"]) == pytest.approx(np.mean(cd))
     assert float(first["cd_um_with_cc_ci95"]) == pytest.approx(half)
     assert float(first["failed_without_cc"]) == pytest.approx(1 / 6)
+
+
+# --- threads per worker -------------------------------------------------------------------------
+
+def test_a_worker_holds_blas_and_openmp_to_its_share_of_the_cores():
+    """N pool workers split the cores (at least one thread each); limit_threads sets every
+    loaded OpenBLAS to that count (its setter returns the count it replaces) and exports it
+    for libraries loaded later. In a subprocess: this one keeps its threads."""
+    from scenarios.backends import cores
+    from scenarios.threads import share
+
+    assert share(1) == cores() and share(cores()) == 1 and share(10 * cores()) == 1
+    code = ("import os, numpy, scipy.linalg\n"
+            "from octreg._cpd_blas import blas_controls\n"
+            "from scenarios.threads import limit_threads\n"
+            "limit_threads(1)\n"
+            "controls = blas_controls()\n"
+            "print(len(controls), [c[2](1) for c in controls], os.environ['OMP_NUM_THREADS'])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split(maxsplit=1)
+    assert int(out[0]) >= 1                                   # numpy's OpenBLAS at least
+    assert out[1].strip() == f"{[1] * int(out[0])} 1"

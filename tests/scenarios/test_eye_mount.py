@@ -3,12 +3,15 @@ a misplaced RCM turns the porcine eye through the trocar and smears the iiOCT cl
 RCM in place the eye stays put; physiological motion smears the cloud by its own size; a
 misplaced RCM without physics is refused."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
 from scenarios.errors import ScenarioError
 from scenarios.overrides import apply_sets
 from scenarios.registration.acquire import Acquirer
+from scenarios.registration.evaluation import reach_positions
 from scenarios.registration.runner import run
 from scenarios.schema import load
 from scenarios.shipped import REGISTRATION_FILES
@@ -45,6 +48,36 @@ def test_a_misplaced_rcm_turns_the_eye_and_smears_the_cloud_in_proportion():
                                                                                     rel=0.1)
     assert misplaced["eye_rotation_max_deg"] / half["eye_rotation_max_deg"] == pytest.approx(
         2.0, rel=0.1)
+    assert placed["tre_reach_um"] == pytest.approx(placed["tre_um"], abs=0.5)
+    assert misplaced["tre_reach_um"] != pytest.approx(misplaced["tre_um"], abs=1.0)
+
+
+def _scan(poses, hits):
+    """A stand-in for sim.scan.IioctScan with the eye poses and exact hits of its records."""
+    motion = SimpleNamespace(truth=SimpleNamespace(eye_poses=poses))
+    mscan = SimpleNamespace(truth=SimpleNamespace(points=hits, distance=np.ones(len(hits))))
+    return SimpleNamespace(motion=motion, mscan=mscan)
+
+
+def test_reach_positions_carry_each_point_to_the_pose_where_the_fibre_passed_it():
+    """Records along x, the eye turned about y by an angle that grows with x: a point is
+    carried from the mean pose to the pose of the record whose hit is nearest to it; a fixed
+    eye (no poses) leaves the points where they are."""
+    x = np.linspace(-5e-3, 5e-3, 11)
+    hits = np.column_stack([x, np.zeros(11), np.full(11, -12e-3)])
+    poses = np.stack([_rot_y(0.01 * k) for k in range(-5, 6)])
+    points = np.array([[-4.9e-3, 0.0, -12e-3], [2.1e-3, 1e-4, -12e-3]])
+    got = reach_positions(_scan(poses, hits), np.eye(4), points)
+    want = [poses[0][:3, :3] @ points[0], poses[7][:3, :3] @ points[1]]
+    np.testing.assert_allclose(got, want, atol=1e-15)
+    np.testing.assert_array_equal(reach_positions(_scan(None, hits), np.eye(4), points), points)
+
+
+def _rot_y(angle):
+    T = np.eye(4)
+    c, s = np.cos(angle), np.sin(angle)
+    T[:3, :3] = [[c, 0, s], [0, 1, 0], [-s, 0, c]]
+    return T
 
 
 @pytest.mark.slow
