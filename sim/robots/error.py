@@ -167,9 +167,13 @@ def play(q_motor: np.ndarray, backlash: np.ndarray) -> np.ndarray:
     if not np.any(backlash):
         return q_motor
     half, link = 0.5 * np.asarray(backlash, dtype=float), np.empty_like(q_motor)
-    link[0] = q_motor[0]
-    for t in range(1, len(q_motor)):
-        link[t] = np.clip(link[t - 1], q_motor[t] - half, q_motor[t] + half)
+    lo, hi = (q_motor - half).T.tolist(), (q_motor + half).T.tolist()
+    for j in range(q_motor.shape[1]):        # on Python floats: np.clip's min / max, exactly,
+        x, out = float(q_motor[0, j]), [float(q_motor[0, j])]   # without its per-call cost
+        for a, b in zip(lo[j][1:], hi[j][1:]):
+            x = min(max(x, a), b)
+            out.append(x)
+        link[:, j] = out
     return link
 
 
