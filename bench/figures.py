@@ -11,10 +11,11 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+
+from scenarios.io import atomic_write
 
 
 @dataclass(frozen=True)
@@ -62,17 +63,8 @@ def write_json(rows, path, extra: dict | None = None) -> Path:
 
 
 def write_text(path, text: str) -> Path:
-    """``text`` to ``path`` atomically."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    """``text`` to ``path`` atomically (``scenarios.io.atomic_write``)."""
+    return atomic_write(Path(path), text.encode())
 
 
 def read_json(path) -> list[dict]:
