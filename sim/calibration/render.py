@@ -23,13 +23,13 @@ from functools import lru_cache
 import numpy as np
 
 from ..errors import OctError
-from ..motion import ServoResult
 from ..oct.cast import embree_caster
 from ..oct.cscan import CScan
 from ..oct.spec import ScannerSpec
 from ..oct.trace import refract
 from ..oct.truth import OctTruth
 from ..oct.volume import KIND_METAL, KIND_TISSUE, N_RETINA, fill
+from ..servo import ServoResult
 from .scene import (
     GROUP_FIXTURES,
     GROUP_INSTRUMENTS,

@@ -35,11 +35,11 @@ from dm_control import mjcf
 from ..errors import OctError, UnknownNameError
 from ..eye_model import GROUP_RETINA, add_mesh
 from ..frames import apply, quat_wxyz
-from ..motion import ServoResult, servo_to
 from ..oct.spec import ScannerSpec, check_fields
 from ..robots import sher
 from ..robots.base import Rig, compose
 from ..scene import scene_root
+from ..servo import ServoResult, servo_to
 from .board import TargetBoardSpec, board_mesh, hole_centres
 from .retina import RPE_DEPTH, RetinaPatchSpec, patch_mesh
 
@@ -206,7 +206,7 @@ def calibration_scanner(spec: CalibSceneSpec, **overrides) -> ScannerSpec:
 def move_to(scene: CalibScene, tip_world, rng: np.random.Generator,
             **servo_options) -> ServoResult:
     """Servo the needle tip to ``tip_world`` (3,) [m] with seed 001's controller
-    (``sim.motion.servo_to``: stages only, from the current state) and leave the scene in the
+    (``sim.servo.servo_to``: stages only, from the current state) and leave the scene in the
     settled state (``set_q``). ``servo_options``: ``servo_to``'s gain, tolerance, ..."""
     result = servo_to(scene.rig, tip_world, rng, q0=scene.q, **servo_options)
     scene.set_q(result.q)

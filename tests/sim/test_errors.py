@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import sim.errors as errors
-from sim import motion
+from sim import motion, servo
 from sim.calibration.board import TargetBoardSpec
 from sim.calibration.retina import RetinaPatchSpec
 from sim.calibration.scene import build_calibration_scene
@@ -134,6 +134,6 @@ def test_motion_settings():
     with pytest.raises(errors.MotionError, match="rate: expected a finite value > 0, got 0"):
         motion.drive(rig, [tip, tip + 1e-3], rng, rate=0.0)
     with pytest.raises(errors.MotionError, match="control_rate: expected a finite value > 0"):
-        motion.servo_to(rig, tip, rng, control_rate=-1.0)
+        servo.servo_to(rig, tip, rng, control_rate=-1.0)
     with pytest.raises(errors.MotionError, match=r"target: expected a finite \(3,\)"):
-        motion.servo_to(rig, tip[:2], rng)
+        servo.servo_to(rig, tip[:2], rng)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from analytic import serpentine
 
-from sim import motion
+from sim import motion, servo
 from sim.kinematics import UnreachableTargetError
 from sim.robots import make_rig, rcm4dof, sher
 
@@ -87,7 +87,7 @@ def test_sher_servo_reaches_within_1um():
     start = rig.kin.tip(np.zeros(5))[0]
     bound = 1e-6 + np.sqrt(3) * (0.5 + 4 * sher.STAGE_ENCODER_NOISE / 1e-6) * 1e-6
     for offset in ([2e-3, -1e-3, 0.5e-3], [-0.3e-3, 0.7e-3, -1.2e-3]):
-        result = motion.servo_to(rig, start + offset, rng)
+        result = servo.servo_to(rig, start + offset, rng)
         assert result.error < 1e-6                                   # as the encoders see it
         assert result.truth_error < bound                            # encoder resolution
         np.testing.assert_allclose(result.q[3:], 0.0, atol=1e-9)      # stages only (seed 001)

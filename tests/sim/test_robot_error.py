@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from analytic import serpentine
 
-from sim import motion
+from sim import motion, servo
 from sim.errors import ConfigurationError
 from sim.robots import REALISTIC_ERRORS, Encoder, RobotError, make_rig, rcm4dof
 from sim.robots.error import play
@@ -171,7 +171,7 @@ def test_servo_to_reaches_the_target_in_the_nominal_model(rigs):
     rig = make_rig("sher", "needle")
     drawn = RobotError(link_std=1e-4).draw(rig, np.random.default_rng(2))
     start = rig.kin.tip(np.zeros(5))[0]
-    result = motion.servo_to(rig, start + [2e-4, -1e-4, 5e-5], np.random.default_rng(0),
+    result = servo.servo_to(rig, start + [2e-4, -1e-4, 5e-5], np.random.default_rng(0),
                              robot_error=drawn)
     assert result.error < 1e-6
     assert result.truth_error > 50e-6                             # the calibration error
