@@ -413,11 +413,12 @@ def transfer(Y, dense, X, displacement) -> None:
     FIGURES.append(Figure("cpd", f"transfer to the dense OCT cloud ({len(dense)} points, k = 4)",
                           dt, "s"))
     from scipy.spatial import cKDTree
-    d, _ = cKDTree(X).query(moved)
+    tree = cKDTree(X)
+    d, _ = tree.query(moved)
     print(f"\ntransfer to the dense OCT cloud ({len(dense)} points, k = 4): {dt:.3f} s; "
           f"distance to the nearest iiOCT point median {np.median(d) * 1e6:.1f} µm, "
           f"95 % {np.percentile(d, 95) * 1e6:.1f} µm (before CPD "
-          f"{np.median(cKDTree(X).query(dense)[0]) * 1e6:.1f} µm)")
+          f"{np.median(tree.query(dense)[0]) * 1e6:.1f} µm)")
 
 
 def _importable(module: str) -> bool:

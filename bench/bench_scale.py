@@ -31,14 +31,14 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from bench_sweep import QUICK_FILTER, QUICK_SETS
+from bench_sweep import plan, planned_rows
 from figures import Figure, machine, write_json
 
 import sim  # noqa: F401
 from scenarios.errors import ConfigurationError
 from scenarios.pool import Pool
 from scenarios.raycluster import Ray, require_ray
-from scenarios.registration.sweep import SweepFilter, plan_runs, sweep
+from scenarios.registration.sweep import sweep
 
 SPEEDUP_TARGET = 1.7            # 1 worker / 2 workers, 2 cores, each backend
 DEFAULT_TARGET_S = 50.0         # [s] wall, default sweep, 2 workers, ideal world, 2 cores
@@ -58,14 +58,6 @@ class Timing:
     load: float
 
 
-def plan(world: str, quick: bool, seeds: int | None) -> list:
-    """The default sweep in ``world`` (``seeds``: once per seed 0 .. seeds-1; None: the files'
-    seeds); ``quick``: bench_sweep.py's quick plan."""
-    sets = [f'world="{world}"', *(QUICK_SETS if quick else ())]
-    return plan_runs(QUICK_FILTER if quick else SweepFilter(), sets=sets,
-                     seeds=None if seeds is None else list(range(seeds)))
-
-
 def engine(backend: str, workers: int):
     return Pool(workers) if backend == "pool" else Ray(workers)
 
@@ -81,9 +73,8 @@ def timed(runs: list, out: Path, backend) -> Timing:
 
     rows = sweep(runs, out, progress=progress, overwrite=True, backend=backend)
     wall = time.perf_counter() - t0
-    planned = {r.name for r in runs}
-    failed = sum(str(r.get("status", "")).startswith("failed") for r in rows
-                 if r["run"] in planned)
+    failed = sum(str(r.get("status", "")).startswith("failed")
+                 for r in planned_rows(rows, runs))
     return Timing(wall, tuple(finished), len(runs), failed, load)
 
 

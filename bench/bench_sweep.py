@@ -33,16 +33,28 @@ QUICK_SETS = ('trajectory.source="acquired"', 'evaluation.reference="trajectory"
               "oct.grid=[128, 32]")
 
 
+def plan(world: str, quick: bool = False, seeds: int | None = None) -> list:
+    """The default sweep in ``world`` (``seeds``: once per seed 0 .. seeds-1; None: the files'
+    seeds); ``quick``: the QUICK plan."""
+    sets = [f'world="{world}"', *(QUICK_SETS if quick else ())]
+    return plan_runs(QUICK_FILTER if quick else SweepFilter(), sets=sets,
+                     seeds=None if seeds is None else list(range(seeds)))
+
+
+def planned_rows(rows: list[dict], runs: list) -> list[dict]:
+    """The rows of ``runs`` among a sweep's (its table holds every run folder present)."""
+    names = {r.name for r in runs}
+    return [r for r in rows if r["run"] in names]
+
+
 def timed(world: str, out: Path, quick: bool = False) -> tuple[float, dict, int]:
     """(wall [s], per-stage totals [s], runs) of the default sweep in ``world`` (``quick``:
     the QUICK plan)."""
-    sets = [f'world="{world}"', *(QUICK_SETS if quick else ())]
-    runs = plan_runs(QUICK_FILTER if quick else SweepFilter(), sets=sets)
+    runs = plan(world, quick)
     t0 = time.perf_counter()
     rows = sweep(runs, out / world, overwrite=True)
     wall = time.perf_counter() - t0
-    planned = {r.name for r in runs}
-    rows = [r for r in rows if r["run"] in planned]          # not earlier runs in the folder
+    rows = planned_rows(rows, runs)
     totals = defaultdict(float)
     for r in rows:
         for k in STAGES:

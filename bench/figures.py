@@ -55,8 +55,6 @@ def _finite(v) -> float | None:
 def write_json(rows, path, extra: dict | None = None) -> Path:
     """``rows`` (Figures or dicts) as {"figures": [...], **extra} to ``path``, atomically (a
     temporary file beside it, then os.replace)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     data = (extra or {}) | {"figures": [r if isinstance(r, dict) else as_dict(r)
                                         for r in rows]}
     return write_text(path, json.dumps(data, indent=1, allow_nan=False) + "\n")

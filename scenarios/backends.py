@@ -55,8 +55,6 @@ class Made:
 class Serial:
     """Every run in this process, a group after another in the order of their first runs."""
 
-    workers = 1
-
     def run(self, tasks: list, execute, out: Path, rerun: str) -> Iterator[tuple[int, dict]]:
         for group in groups(tasks, 1, largest_first=False):
             own = fresh(execute) if group[0][1].share is not None else execute

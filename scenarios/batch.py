@@ -24,16 +24,14 @@ from .errors import ConfigurationError
 from .io import check_writable, write_csv
 from .runfolder import (
     execute_into,
-    RUN_ERRORS,
-    cells,
     read_record,
     recover,
     same_run,
     tidy,
 )
 
-__all__ = ["RUN_ERRORS", "Executor", "Outcome", "Planned", "cells", "check_unused",
-           "rebuild_table", "run_one", "run_plan", "table_rows"]
+__all__ = ["Executor", "Outcome", "Planned", "check_unused", "rebuild_table", "run_one",
+           "run_plan", "table_rows"]
 
 
 @dataclass(frozen=True)

@@ -19,11 +19,9 @@ from rich.progress import (
 from rich.table import Table
 from rich.text import Text
 
-from octreg import OctregError
-from sim.errors import SimError
-
 from .errors import ConfigurationError, ScenarioError
 from .io import versions, write_result
+from .runfolder import RUN_ERRORS
 
 RERUN_MODES = ("save", "spawn", "off")
 
@@ -450,6 +448,6 @@ def main() -> None:
     theirs from the parser)."""
     try:
         app()
-    except (OctregError, SimError, ScenarioError) as exc:
+    except RUN_ERRORS as exc:
         err_console.print(f"[bold red]error:[/] {escape(str(exc))}")
         sys.exit(2)

@@ -66,20 +66,6 @@ def write_result(folder: Path, figures: dict, status: str = "ok", row: dict | No
                       figures | {"status": status, "row": row or {"status": status}})
 
 
-def write_failure(folder: Path, scn, exc: Exception, labels: dict | None = None) -> dict:
-    """A failed run's result.json (scenario, seed, status, error, its table row, and the
-    files an earlier run left in the folder, kept); returns its row."""
-    folder = Path(folder)
-    row = (labels or {}) | {"status": f"failed: {exc}"}
-    kept = sorted(p.name for p in folder.iterdir() if p.name != "result.json") \
-        if folder.is_dir() else []
-    write_json(folder / "result.json", {"scenario": scn.model_dump(mode="json"),
-                                        "seed": scn.seed, "status": "failed",
-                                        "error": str(exc), "row": row,
-                                        "files_from_earlier_run": kept})
-    return row
-
-
 def check_writable(folder: Path) -> None:
     """Refuse an output folder that cannot be written, before any work: ConfigurationError
     naming the folder and why. Creates the folder."""

@@ -170,7 +170,7 @@ def read_record(folder: Path) -> dict | None:
 def same_run(record: dict, scn) -> bool:
     """Whether ``record`` is a record of ``scn``: the same resolved scenario and seed."""
     return record.get("seed") == scn.seed and _canonical(record.get("scenario")) == \
-        _canonical(json.loads(json.dumps(scn.model_dump(mode="json"))))
+        _canonical(scn.model_dump(mode="json"))
 
 
 def _canonical(obj) -> str:

@@ -166,7 +166,7 @@ class PathIK:
             except UnreachableTargetError as err:
                 raise UnreachableTargetError(f"path at t = {times[j]:.3f} s: {err}") from None
             self.guess = q[j]
-        self.solved = max(self.solved, min(k + 1, len(q)))
+            self.solved = j + 1
         return q[:k + 1]
 
 
@@ -182,8 +182,7 @@ def knot_times(path: TimedPath, times: np.ndarray) -> np.ndarray:
     stride = max(1, int(KNOT_SPACING / (path.speed * sample_step) + 1e-9))
     turning = np.floor(_accumulated_turn(path.waypoints) / KNOT_TURN)
     bends = path.times[1:-1][np.diff(turning)[:-1] > 0]
-    return np.union1d(np.concatenate([times[::stride], [times[-1]], bends]),
-                      path.times[[0, -1]])
+    return np.unique(np.concatenate([times[::stride], times[-1:], bends, path.times[[0, -1]]]))
 
 
 def _accumulated_turn(waypoints: np.ndarray) -> np.ndarray:
@@ -218,16 +217,16 @@ def _simulate(rig: Rig, path: TimedPath, times: np.ndarray, steps: np.ndarray,
     at = steps + settle                     # the samples' steps from the start of the rollout
     rows = np.empty((len(steps), len(state)))
     rows[at == 0] = state
-    starts = list(range(0, int(at[-1]), chunk))
+    end = int(at[-1])
+    spans = [(start, min(chunk, end - start)) for start in range(0, end, chunk)]
     controls = _Controls(rig, ik, knot_t, data.ctrl, settle, eye_motion)
     with ThreadPoolExecutor(1) as pool:
-        ctrl = controls(starts[0], min(chunk, int(at[-1]))) if starts else None
-        for i, start in enumerate(starts):
-            n = len(ctrl)
+        ctrl = controls(*spans[0]) if spans else None
+        for i, (start, n) in enumerate(spans):
             job = pool.submit(rollout.rollout, model, data, state, ctrl[None],
                               initial_warmstart=data.qacc_warmstart[None].copy())
-            if i + 1 < len(starts):
-                ctrl = controls(starts[i + 1], min(chunk, int(at[-1]) - starts[i + 1]))
+            if i + 1 < len(spans):
+                ctrl = controls(*spans[i + 1])
             states = job.result()[0][0]
             here = (at > start) & (at <= start + n)    # state i is after step start + i + 1
             rows[here] = states[at[here] - start - 1]

@@ -59,8 +59,10 @@ def reach_positions(scan, T_mean: np.ndarray | None, points: np.ndarray) -> np.n
     a fixed eye (or no scan)."""
     p = np.asarray(points, dtype=float)
     poses = None if scan is None else scan.motion.truth.eye_poses
-    ok = None if poses is None else np.isfinite(scan.mscan.truth.distance)
-    if poses is None or T_mean is None or not ok.any():
+    if poses is None or T_mean is None:
+        return p
+    ok = np.isfinite(scan.mscan.truth.distance)
+    if not ok.any():
         return p
     hits = scan.mscan.truth.points[ok]
     nearest = cKDTree(hits).query(p)[1]
