@@ -36,30 +36,32 @@ from __future__ import annotations
 
 import argparse
 import os
-import pickle
-import resource
 import subprocess
 import sys
-import tempfile
 import time
-import tracemalloc
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from cpd_reference import (  # noqa: E402
+    BETA,
+    EXACT,
+    OURS,
+    TOLERANCE,
+    importable,
+    run_isolated,
+)
 from figures import Figure, write_json  # noqa: E402
 
 from octreg import cpd as octreg_cpd  # noqa: E402
 from sim.eye import model_eye  # noqa: E402
 
 R_OCT = 20.6e-3                       # apparent OCT radius before CC (seed 000)
-BETA, TOLERANCE = 2e-3, 1e-9          # [m], [m^2]
 ALPHAS_MM = (2.0, 0.0003, 0.00005)    # Fig. 8, coordinates in mm
 MAIN_ALPHA_MM = 0.0003                # seed 000's choice for the model eye (Fig. 8b)
 LATERAL_RATIO = 1e8                   # alpha_xy / alpha_z of the lateral-penalised row
 FIGURES: list[Figure] = []            # what --json writes, collected where it is printed
-OURS, EXACT = "eyesim cpd_nonrigid", "exact dense float64"
 
 
 def _grid(half: float, nx: int, ny: int) -> np.ndarray:
@@ -86,128 +88,6 @@ def _oct(eye, xy: np.ndarray) -> np.ndarray:
     return np.column_stack([xy, z]) + [100e-6, -50e-6, 30e-6]
 
 
-def dense_reference(Y, X, alpha, beta=BETA, max_iterations=100, tolerance=TOLERANCE, w=0.0):
-    """The exact algorithm: pycpd's DeformableRegistration equations in float64, the M x N
-    probabilities formed in chunks of targets (bounded memory), distances by one product
-    about the target's mean (CPD is translation invariant); alpha a scalar or one per axis."""
-    origin = X.mean(axis=0)
-    Y, X = Y - origin, X - origin
-    M, N = len(Y), len(X)
-    G = np.exp(-np.sum((Y[:, None] - Y[None]) ** 2, axis=2) / (2 * beta ** 2))
-    sigma2 = (np.sum((X.mean(0) - Y.mean(0)) ** 2) + np.var(X, 0).sum() + np.var(Y, 0).sum()) / 3
-    T, xx, diff, it = Y.copy(), np.sum(X * X, axis=1), np.inf, 0
-    while it < max_iterations and diff > tolerance:
-        c = (2 * np.pi * sigma2) ** 1.5 * w / (1 - w) * M / N
-        p1, px, pt1, tt = np.zeros(M), np.zeros((M, 3)), np.zeros(N), np.sum(T * T, axis=1)
-        for a in range(0, N, 4096):
-            d2 = np.maximum(tt[:, None] + xx[None, a:a + 4096] - 2 * T @ X[a:a + 4096].T, 0)
-            P = np.exp(-d2 / (2 * sigma2))
-            den = P.sum(axis=0)
-            den[den == 0] = np.finfo(float).eps
-            P /= den + c
-            p1 += P.sum(axis=1)
-            px += P @ X[a:a + 4096]
-            pt1[a:a + 4096] = P.sum(axis=0)
-        B = px - p1[:, None] * Y
-        if np.ndim(alpha) == 0:
-            W = np.linalg.solve(p1[:, None] * G + alpha * sigma2 * np.eye(M), B)
-        else:                                        # the columns of W decouple
-            W = np.column_stack([np.linalg.solve(p1[:, None] * G + a * sigma2 * np.eye(M),
-                                                 B[:, d]) for d, a in enumerate(alpha)])
-        T = Y + G @ W
-        new = (pt1 @ xx - 2 * np.sum(T * px) + p1 @ np.sum(T * T, axis=1)) / (p1.sum() * 3)
-        new = tolerance / 10 if new <= 0 else new
-        diff, sigma2, it = abs(new - sigma2), new, it + 1
-    return T + origin, it
-
-
-def _pycpd(Y, X, alpha):
-    import pycpd
-    reg = pycpd.DeformableRegistration(X=X, Y=Y, alpha=alpha, beta=BETA, tolerance=TOLERANCE)
-    T, _ = reg.register()
-    return T, reg.iteration
-
-
-def _probreg(Y, X, alpha, iterations):
-    from probreg import cpd
-    # probreg's beta is the kernel variance (G = exp(-d^2 / (2 beta))); lmd is alpha
-    res = cpd.registration_cpd(Y, X, tf_type_name="nonrigid", w=0.0, maxiter=iterations,
-                               tol=0.0, beta=BETA ** 2, lmd=alpha)
-    return res.transformation.transform(Y), iterations
-
-
-def _ours(Y, X, alpha, beta=BETA, max_iterations=100):
-    r = octreg_cpd.cpd_nonrigid(Y, X, alpha, beta, tolerance=TOLERANCE,
-                                max_iterations=max_iterations)
-    return r.transformed, r.iterations, dict(rank=r.kernel_rank, residual=r.kernel_residual)
-
-
-def _ours_one_thread(Y, X, alpha, beta=BETA):
-    from octreg import _cpd_blas
-    _cpd_blas._THREADS = 1
-    return _ours(Y, X, alpha, beta)
-
-
-class _Exp2Numpy:
-    """numpy, but float32 exp through exp2 (one multiply more), the E-step before issue 15."""
-
-    def __getattr__(self, name):
-        return getattr(np, name)
-
-    @staticmethod
-    def exp(x, out=None):
-        if x.dtype != np.float32 or out is None:
-            return np.exp(x, out=out)
-        np.multiply(x, np.float32(np.log2(np.e)), out=out)
-        return np.exp2(out, out=out)
-
-
-def _ours_exp2(Y, X, alpha, beta=BETA):
-    from octreg import _cpd_estep
-    _cpd_estep.np = _Exp2Numpy()
-    return _ours(Y, X, alpha, beta)
-
-
-METHODS = {"eyesim cpd_nonrigid": _ours, "exact dense float64": dense_reference,
-           "pycpd 2.0 DeformableRegistration": _pycpd, "probreg 0.3 NonRigidCPD": _probreg,
-           "eyesim, 1 E-step thread": _ours_one_thread, "eyesim, exp2 kernel": _ours_exp2}
-
-
-def worker(job: dict) -> dict:
-    """Run one method in this process: ``repeats`` timed runs and one run under tracemalloc
-    (the same run when repeats == 1); peak RSS of the process and its growth over the runs."""
-    fn = METHODS[job["method"]]
-    args = [job["Y"], job["X"], job["alpha"]] + job.get("extra", [])
-    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    times = []
-    for _ in range(job["repeats"] if job["repeats"] > 1 else 0):
-        t0 = time.perf_counter()
-        fn(*args)
-        times.append(time.perf_counter() - t0)
-    tracemalloc.start()
-    t0 = time.perf_counter()
-    T, iterations, *info = fn(*args)
-    times = times or [time.perf_counter() - t0]
-    peak = tracemalloc.get_traced_memory()[1]
-    tracemalloc.stop()
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return dict(T=T, iterations=iterations, times=times, traced=peak, info=(info or [{}])[0],
-                rss=rss * 1024, rss_growth=(rss - rss0) * 1024, load=os.getloadavg()[0])
-
-
-def run_isolated(method: str, Y, X, alpha, repeats: int, extra=()) -> dict | str:
-    """``worker`` in a fresh interpreter (own peak RSS); returns its result or the error."""
-    with tempfile.TemporaryDirectory() as tmp:
-        job, out = Path(tmp) / "job.pkl", Path(tmp) / "out.pkl"
-        job.write_bytes(pickle.dumps(dict(method=method, Y=Y, X=X, alpha=alpha,
-                                          repeats=repeats, extra=list(extra))))
-        proc = subprocess.run([sys.executable, __file__, "--worker", str(job), str(out)],
-                              capture_output=True, text=True)
-        if proc.returncode != 0:
-            return proc.stderr.strip().splitlines()[-1] if proc.stderr else "failed"
-        return pickle.loads(out.read_bytes())
-
-
 def _row(name: str, res, ref) -> str:
     if isinstance(res, str):
         return f"{name:34s} {'not run: ' + res}"
@@ -227,45 +107,17 @@ def main(repeats: int, skip_pycpd: bool, skip_probreg: bool, skip_scaling: bool)
           f"tolerance {TOLERANCE:g} m^2; load {os.getloadavg()[0]:.2f}")
     print(f"{'method':34s} {'wall s min/med':>16s} {'iter':>5s} {'traced MiB':>10s} "
           f"{'RSS MiB':>8s} {'growth':>8s} {'vs exact µm':>11s}")
-    refs = {a: run_isolated("exact dense float64", Y, X, a * 1e6, 1) for a in ALPHAS_MM}
-    ours = {a: run_isolated("eyesim cpd_nonrigid", Y, X, a * 1e6, repeats) for a in ALPHAS_MM}
+    rows, refs, ours = _comparison(Y, X, repeats, skip_pycpd, skip_probreg)
     ref = refs[MAIN_ALPHA_MM]
-    rows = {"eyesim cpd_nonrigid": ours[MAIN_ALPHA_MM], "exact dense float64": ref}
-    for name, skip in (("pycpd 2.0 DeformableRegistration", skip_pycpd),
-                       ("probreg 0.3 NonRigidCPD", skip_probreg)):
-        module = name.split()[0]
-        if skip:
-            rows[name] = "skipped (--skip-" + module + ")"
-        elif not _importable(module):
-            rows[name] = f"{module} is not installed (pip install {module})"
-        else:
-            extra = [ref["iterations"]] if module == "probreg" else []
-            rows[name] = run_isolated(name, Y, X, MAIN_ALPHA_MM * 1e6, 1, extra)
-    for name in ("eyesim, 1 E-step thread", "eyesim, exp2 kernel"):
-        rows[name] = run_isolated(name, Y, X, MAIN_ALPHA_MM * 1e6, repeats)
-    for name, res in rows.items():
-        print(_row(name, res, ref["T"]))
-    print(_target(rows["eyesim cpd_nonrigid"], rows["pycpd 2.0 DeformableRegistration"]))
-    _main_figures(rows)
     V = octreg_cpd.voxel_downsample(dense, 300e-6)
-    name, res = f"eyesim, 3-D voxels (M = {len(V)})", run_isolated(
-        "eyesim cpd_nonrigid", V, X, MAIN_ALPHA_MM * 1e6, repeats)
-    voxel_ref = run_isolated("exact dense float64", V, X, MAIN_ALPHA_MM * 1e6, 1)
-    print(_row(name, res, voxel_ref["T"]))
-    _wall(name, res, "its exact run", voxel_ref)
+    _beside_exact(f"eyesim, 3-D voxels (M = {len(V)})", V, X, MAIN_ALPHA_MM * 1e6, repeats)
     lateral = octreg_cpd.lateral_alpha(MAIN_ALPHA_MM * 1e6, LATERAL_RATIO)
-    lateral_ref = run_isolated("exact dense float64", Y, X, lateral, 1)
-    name = f"eyesim, alpha_xy = {LATERAL_RATIO:g} alpha_z"
-    res = run_isolated("eyesim cpd_nonrigid", Y, X, lateral, repeats)
-    print(_row(name, res, lateral_ref["T"]))
-    _wall(name, res, "its exact run", lateral_ref)
+    lateral_ref = _beside_exact(f"eyesim, alpha_xy = {LATERAL_RATIO:g} alpha_z", Y, X, lateral,
+                                repeats)
     um = (MAIN_ALPHA_MM * 1e12, 2e-6)          # the same numbers read per µm² and in µm
-    res = run_isolated("eyesim cpd_nonrigid", Y, X, um[0], repeats, (um[1],))
-    um_ref = run_isolated("exact dense float64", Y, X, um[0], 1, (um[1],))
-    print(_row("eyesim, alpha/beta read in µm", res, um_ref["T"]))
-    _wall("eyesim, alpha/beta read in µm", res, "its exact run", um_ref)
-    print("(exact: the dense algorithm in this file; pycpd and probreg once each, probreg with "
-          "the exact run's iteration count; its G is float32, which the M-step's "
+    _beside_exact("eyesim, alpha/beta read in µm", Y, X, um[0], repeats, (um[1],))
+    print("(exact: the dense algorithm in cpd_reference.py; pycpd and probreg once each, "
+          "probreg with the exact run's iteration count; its G is float32, which the M-step's "
           "(diag(P1) G + alpha sigma^2 I) amplifies at small alpha: it agrees to nm at alpha "
           "2 mm^-2; RSS: peak of the method's process, growth: over its runs; voxel row: the "
           "dense OCT voxel-downsampled to 300 µm (a curved surface in 3-D voxels) against its "
@@ -281,6 +133,41 @@ def main(repeats: int, skip_pycpd: bool, skip_probreg: bool, skip_scaling: bool)
         scaling(X)
     print(f"anchors: <= 0.5 s, >= 100x pycpd and <= 1 GiB here; seed 000 CPD 7.9-63.2 s (i5 "
           f"laptop); uptime now: {_uptime()}")
+
+
+def _comparison(Y, X, repeats: int, skip_pycpd: bool, skip_probreg: bool):
+    """(rows printed, exact runs per alpha, ours per alpha): ours and the exact algorithm at
+    every alpha of Fig. 8, pycpd, probreg and the diagnostic variants at MAIN_ALPHA_MM."""
+    refs = {a: run_isolated(EXACT, Y, X, a * 1e6, 1) for a in ALPHAS_MM}
+    ours = {a: run_isolated(OURS, Y, X, a * 1e6, repeats) for a in ALPHAS_MM}
+    ref = refs[MAIN_ALPHA_MM]
+    rows = {OURS: ours[MAIN_ALPHA_MM], EXACT: ref}
+    for name, skip in (("pycpd 2.0 DeformableRegistration", skip_pycpd),
+                       ("probreg 0.3 NonRigidCPD", skip_probreg)):
+        module = name.split()[0]
+        if skip:
+            rows[name] = "skipped (--skip-" + module + ")"
+        elif not importable(module):
+            rows[name] = f"{module} is not installed (pip install {module})"
+        else:
+            extra = [ref["iterations"]] if module == "probreg" else []
+            rows[name] = run_isolated(name, Y, X, MAIN_ALPHA_MM * 1e6, 1, extra)
+    for name in ("eyesim, 1 E-step thread", "eyesim, exp2 kernel"):
+        rows[name] = run_isolated(name, Y, X, MAIN_ALPHA_MM * 1e6, repeats)
+    for name, res in rows.items():
+        print(_row(name, res, ref["T"]))
+    print(_target(rows[OURS], rows["pycpd 2.0 DeformableRegistration"]))
+    _main_figures(rows)
+    return rows, refs, ours
+
+
+def _beside_exact(name: str, Y, X, alpha, repeats: int, extra=()) -> dict:
+    """Ours on (Y, X, alpha) beside its own exact run, printed and recorded; the exact run."""
+    res = run_isolated(OURS, Y, X, alpha, repeats, extra)
+    ref = run_isolated(EXACT, Y, X, alpha, 1, extra)
+    print(_row(name, res, ref["T"]))
+    _wall(name, res, "its exact run", ref)
+    return ref
 
 
 def _median(res) -> float | None:
@@ -421,16 +308,7 @@ def transfer(Y, dense, X, displacement) -> None:
           f"{np.median(tree.query(dense)[0]) * 1e6:.1f} µm)")
 
 
-def _importable(module: str) -> bool:
-    import importlib.util
-    return importlib.util.find_spec(module) is not None
-
-
 if __name__ == "__main__":
-    if len(sys.argv) == 4 and sys.argv[1] == "--worker":
-        Path(sys.argv[3]).write_bytes(pickle.dumps(worker(pickle.loads(
-            Path(sys.argv[2]).read_bytes()))))
-        sys.exit(0)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=7, help="timed runs of eyesim's CPD")
     parser.add_argument("--skip-pycpd", action="store_true", help="pycpd takes ~70 s")
