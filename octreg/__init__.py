@@ -14,6 +14,7 @@ from .errors import (
                      DegenerateFitError,
                      InvalidCloudError,
                      InvalidModelError,
+                     MethodError,
                      MissingLandmarkError,
                      NeedleNotFoundError,
                      OctregError,
@@ -31,6 +32,7 @@ from .metrics import (
                      overlap_radius,
                      target_registration_error,
 )
+from .methods import Method, register_with
 from .needle import ThresholdTipDetector, TipDetection, TipDetector, locate_tip
 from .pipeline import (
                      CPDConfig,
@@ -55,5 +57,5 @@ __all__ = [
     "correct_curvature", "crop_to_cylinder", "cscan_surface", "estimate_normals", "fit_sphere",
     "icp_point_to_plane", "iioct_points", "initial_alignment", "mfme", "mscan_distances",
     "nearest_distances", "overlap_radius", "register", "target_registration_error",
-    "target_sphere_center", "to_zup",
+    "target_sphere_center", "to_zup", "Method", "MethodError", "register_with",
 ]

@@ -38,6 +38,15 @@ class RegistrationFailedError(OctregError):
     """A registration stage found no usable correspondences or left its domain."""
 
 
+class MethodError(RegistrationFailedError):
+    """A registration method raised, returned something that is not a pose or a mapping of
+    the source points, returned NaN, or ran out of time."""
+
+
+class LandmarkNotFoundError(OctregError):
+    """No foveal pit, ONH cup or central wire was found where a landmark detector looked."""
+
+
 class NeedleNotFoundError(OctregError):
     """No needle with a tip inside the volume was found."""
 

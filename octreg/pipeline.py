@@ -17,6 +17,7 @@ modality. Nothing here sees the simulator's ground truth.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -44,9 +45,11 @@ class SurfaceCloud:
     def __post_init__(self):
         object.__setattr__(self, "points", as_points(self.points, "SurfaceCloud.points", 10))
         if not isinstance(self.landmarks, Landmarks):
-            raise InvalidCloudError(f"SurfaceCloud.landmarks: expected Landmarks, got {self.landmarks!r}")
+            raise InvalidCloudError(f"SurfaceCloud.landmarks: expected Landmarks, got "
+                                    f"{self.landmarks!r}")
         if self.fiducials is not None:
-            object.__setattr__(self, "fiducials", as_points(self.fiducials, "SurfaceCloud.fiducials"))
+            object.__setattr__(self, "fiducials",
+                               as_points(self.fiducials, "SurfaceCloud.fiducials"))
 
 
 METHODS = ("icp", "cpd")
@@ -108,7 +111,9 @@ class PipelineResult:
     frame), ``registered`` (after ICP or CPD, target frame). T_target_source (4, 4) maps
     ``corrected`` points into the target frame; ``map_points`` applies CC, T_target_source and
     (CPD) the nonrigid displacements. With method "cpd", ``icp`` is None, T_target_source the
-    initial alignment, ``cpd`` the CPD run and ``nonrigid`` its deformation."""
+    initial alignment, ``cpd`` the CPD run and ``nonrigid`` its deformation. ``method``: the
+    method's name; a plugin method (``octreg.methods.register_with``) that returned a mapping
+    leaves it in ``mapping`` (T_target_source the identity)."""
 
     config: RegistrationConfig
     sphere_source: Sphere
@@ -129,11 +134,16 @@ class PipelineResult:
     timings_s: dict
     cpd: NonrigidResult | None = None
     nonrigid: NonrigidMap | None = None
+    method: str = "icp"
+    mapping: Callable[[np.ndarray], np.ndarray] | None = None
 
     def map_points(self, points) -> np.ndarray:
         """Source-frame points (N, 3) [m] -> target frame, through CC (if on), the pose and
-        (CPD) the nonrigid displacements."""
+        (CPD) the nonrigid displacements; for a plugin method, through its ``mapping`` (or its
+        pose)."""
         p = as_points(points, "map_points")
+        if self.mapping is not None:
+            return self.mapping(p)
         if self.curvature_map is not None:
             p = self.curvature_map(p)
         return _moved(p, self.T_target_source, self.nonrigid)
@@ -183,20 +193,41 @@ def register(source: SurfaceCloud, target: SurfaceCloud,
     clock.lap(config.method)
     # 5. metrics (eqs. 7–8); cloud, landmarks and fiducials moved in one pass
     moved = _moved(np.vstack([corrected, extra]), T, deform)
-    registered, extra_reg = moved[:len(corrected)], moved[len(corrected):]
-    fid = extra_reg[2:] if source.fiducials is not None else None
-    error = (mfme(fid, target.fiducials)
-             if fid is not None and target.fiducials is not None else None)
-    cd = chamfer_distance(registered, target.points, config.chamfer_crop,
-                          axis_xy=target.landmarks.fovea[:2])
+    m = judged(moved, len(corrected), source.fiducials is not None, target,
+               config.chamfer_crop)
     clock.lap("metrics")
-    lm = Landmarks.from_array(extra_reg[:2])
     return PipelineResult(
         config=config, sphere_source=sphere_src, sphere_target=sphere_tgt,
         sphere_corrected=sphere_cc, curvature_map=cmap, raw=source.points, corrected=corrected,
-        aligned=aligned, registered=registered, T_init=T_init, T_target_source=T, icp=icp,
-        landmarks_registered=lm, fiducials_registered=fid, mfme=error, chamfer=cd,
-        timings_s=clock.times, cpd=cpd, nonrigid=nonrigid)
+        aligned=aligned, registered=m.registered, T_init=T_init, T_target_source=T, icp=icp,
+        landmarks_registered=m.landmarks, fiducials_registered=m.fiducials, mfme=m.mfme,
+        chamfer=m.chamfer, timings_s=clock.times, cpd=cpd, nonrigid=nonrigid,
+        method=config.method)
+
+
+@dataclass(frozen=True)
+class Judged:
+    """A registration's outcome in the target frame: registered cloud (N, 3), landmarks,
+    fiducials (K, 3) or None [m]; MFME (eq. 7, None without fiducials) and CD (eq. 8) [m]."""
+
+    registered: np.ndarray
+    landmarks: Landmarks
+    fiducials: np.ndarray | None
+    mfme: float | None
+    chamfer: float
+
+
+def judged(moved: np.ndarray, n: int, has_fiducials: bool, target: SurfaceCloud,
+           chamfer_crop) -> Judged:
+    """Step 5 on ``moved``: the n registered cloud points, then fovea, ONH and the fiducials
+    (if ``has_fiducials``), (n + 2 + K, 3) [m] in the target frame."""
+    registered, extra = moved[:n], moved[n:]
+    fid = extra[2:] if has_fiducials else None
+    error = (mfme(fid, target.fiducials)
+             if fid is not None and target.fiducials is not None else None)
+    cd = chamfer_distance(registered, target.points, chamfer_crop,
+                          axis_xy=target.landmarks.fovea[:2])
+    return Judged(registered, Landmarks.from_array(extra[:2]), fid, error, cd)
 
 
 def _checked_inputs(source, target, config) -> RegistrationConfig:
@@ -227,11 +258,15 @@ def _moved(points: np.ndarray, T: np.ndarray, deform: NonrigidMap | None) -> np.
     return p if deform is None else deform(p)
 
 
+def annotations(cloud: SurfaceCloud) -> np.ndarray:
+    """(2 + K, 3) [m]: fovea, ONH and the K fiducials (if any) of ``cloud``."""
+    extra = cloud.landmarks.as_array()
+    return extra if cloud.fiducials is None else np.vstack([extra, cloud.fiducials])
+
+
 def _deform(cmap: CurvatureMap | None, source: SurfaceCloud):
     """(corrected cloud, corrected [fovea, onh, *fiducials]) under the CC map (or unchanged)."""
-    extra = source.landmarks.as_array()
-    if source.fiducials is not None:
-        extra = np.vstack([extra, source.fiducials])
+    extra = annotations(source)
     if cmap is None:
         return source.points, extra
     moved = cmap(np.vstack([source.points, extra]))

@@ -303,6 +303,40 @@ def ablation(file: Path = typer.Argument(..., help="A registration scenario TOML
 
 
 @app.command()
+def leaderboard(methods: str = typer.Option(
+                    "icp,icp_nocc,o3d_icp,gicp,fpfh_ransac,cpd",
+                    help="Methods, comma-separated: icp (CC + ICP), icp_nocc, cpd, an "
+                         "eyesim.methods entry point or package.module:function."),
+                trajectory: str = typer.Option("T1,T2", help="Trajectories, comma-separated."),
+                spacing: str = typer.Option("S1,S2,S3", help="Spacings, comma-separated."),
+                eye: str = typer.Option(",".join(EYES), help="Eyes, comma-separated."),
+                seeds: str = typer.Option("1", help="N (seeds 0..N-1) or a list 0,1,2."),
+                set_: list[str] = typer.Option([], "--set", help="KEY=VALUE for every run "
+                                                                "(repeatable)."),
+                out: Path = typer.Option(Path("runs/leaderboard"), help="Output folder."),
+                workers: int = WORKERS, backend: str = BACKEND, address: str = ADDRESS,
+                resume: bool = RESUME,
+                overwrite: bool = typer.Option(False, help="Replace the results of run "
+                                                           "folders that already hold some.")):
+    """Every method over Table 1's configurations, on the same acquisitions: leaderboard.csv,
+    leaderboard.md (true TRE, MFME, CD and its floor, time; 95 % CI over seeds) and
+    leaderboard.png."""
+    from .registration.leaderboard import plan_leaderboard, run_leaderboard
+    from .registration.leaderboard import write_leaderboard_report
+    from .registration.sweep import parse_seeds
+
+    names = [m.strip() for m in methods.split(",") if m.strip()]
+    flt = _filter(trajectory, spacing, eye, "on")
+    runs = plan_leaderboard(names, flt, parse_seeds(seeds), sets=set_)    # all checked first
+    engine = _backend(backend, workers, address)
+    rows = _with_progress("leaderboard", len(runs),
+                          lambda progress: run_leaderboard(runs, out, progress=progress,
+                                                           overwrite=overwrite, resume=resume,
+                                                           backend=engine))
+    _summary(rows, write_leaderboard_report(out, rows))
+
+
+@app.command()
 def fig8(alpha: str = typer.Option("2,0.0003,0.00005", help="CPD alphas per µm², "
                                    "comma-separated; an [x,y,z] triple is per axis."),
          trajectory: str = typer.Option("T1", help="Trajectories, comma-separated."),

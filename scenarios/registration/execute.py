@@ -37,8 +37,14 @@ def _files(output: RunOutput, folder: Path, picture: bool) -> None:
         registration_png(output, folder / "registration.png")
 
 
+NOT_THE_METHOD = ("simulation", "metrics", "evaluation")     # stages every method shares
+
+
 def _cells(f: dict) -> dict:
-    """Fig. 8's cells: the displacement jump (CPD) and the registration stage's time."""
+    """Fig. 8's cells: the displacement jump (CPD) and the registration stage's time; the
+    leaderboard's: the time of every stage of the method (sphere fits, CC, alignment and
+    ICP/CPD, or the plugin call)."""
     t = f["timings_s"]
     return {"jump_um_p99": (f.get("cpd") or {}).get("jump_um_p99", float("nan")),
-            "t_register_s": t.get("cpd", t.get("icp", float("nan")))}
+            "t_register_s": t.get("cpd", t.get("icp", float("nan"))),
+            "t_method_s": sum(v for k, v in t.items() if k not in NOT_THE_METHOD)}

@@ -19,13 +19,14 @@ from scipy.spatial import cKDTree
 
 from octreg import (
     PipelineResult,
+    SurfaceCloud,
     chamfer_distance,
     fit_sphere,
     nearest_distances,
     overlap_radius,
     register,
+    register_with,
 )
-
 from sim.eye_body import eye_figures
 from sim.frames import apply
 from sim.scene import world_truth
@@ -47,6 +48,7 @@ from .evaluation import (
     truth_figures,
 )
 from .field import fiducial_scale, known_distances, rescaled
+from .methods import call_with_timeout
 from .recording import record_run
 from .schema import Scenario
 from .specs import resolve
@@ -89,7 +91,7 @@ def run(scn: Scenario, acquirer: Acquirer | None = None, recorder=None) -> RunOu
     at = _surgery(scene, target_cloud)
     source, target = _annotate(specs, acquirer, oct_cloud, target_cloud, reference, frame, at)
     scale = _field_scale(specs, source, oct_cloud, scene.truth)
-    res = register(rescaled(source, scale), target, specs.pipeline)
+    res = registered(specs, rescaled(source, scale), target)
     t0 = time.perf_counter()
     distances, in_crop, crop_radius = _distances(res, target.landmarks.fovea, reference.points)
     evaluation = _reference_figures(specs, res, target.landmarks.fovea, reference, crop_radius)
@@ -112,6 +114,18 @@ def run(scn: Scenario, acquirer: Acquirer | None = None, recorder=None) -> RunOu
                     target.landmarks.fovea[:2].copy())
     record_run(recorder, scene, scn.name, oct_cloud, target_cloud, reference, out)
     return out
+
+
+def registered(specs, source: SurfaceCloud, target: SurfaceCloud) -> PipelineResult:
+    """The run's registration: seed 000's pipeline or the plugin of ``pipeline.method``, under
+    ``pipeline.timeout_s`` (``methods``)."""
+    m = specs.method
+    if m.function is None:
+        work = lambda: register(source, target, specs.pipeline)           # noqa: E731
+    else:
+        work = lambda: register_with(m.function, source, target, m.arguments,  # noqa: E731
+                                     name=m.name)
+    return call_with_timeout(work, m.timeout, m.name)
 
 
 @dataclass(frozen=True, eq=False)
@@ -243,7 +257,7 @@ def _figures(scn, res, oct_cloud, target, acquisition_s, sim_s) -> dict:
         "n_iioct_dropouts": int((~target.valid).sum()),
         "n_oct_points": int(len(oct_cloud.points)),
         "acquisition_time_s": acquisition_s,
-        "method": res.config.method,
+        "method": res.method,
         "icp": _icp_figures(res),
         "cpd": _cpd_figures(res),
         "timings_s": {"simulation": sim_s, **res.timings_s},
@@ -252,7 +266,7 @@ def _figures(scn, res, oct_cloud, target, acquisition_s, sim_s) -> dict:
 
 
 def _icp_figures(res: PipelineResult) -> dict:
-    """ICP outcome; for a CPD run only its status."""
+    """ICP outcome; for a CPD or plugin run only its status."""
     if res.icp is None:
         return {"status": "ok"}
     return {"fitness": res.icp.fitness, "rmse_um": res.icp.rmse * 1e6,

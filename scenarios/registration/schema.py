@@ -5,16 +5,27 @@ The field defaults here are the scenario's defaults; ``scenarios.schema.load`` r
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import Field, ValidationInfo, field_validator
+from pydantic import AfterValidator, Field, ValidationInfo, field_validator
 
 from sim.deformation import ShapeWorld
 from sim.trajectories import SAFETY_MARGIN
 
 from ..strict import Name, Seed, Strict, count
+from .methods import load_method
 
 Positive = Annotated[float, Field(gt=0.0)]
+
+
+def _loadable(name: str) -> str:
+    load_method(name)                  # ValueError with the valid choices
+    return name
+
+
+# an entry point of the group eyesim.methods, or package.module:function
+MethodName = Annotated[str, Field(pattern=r"^[A-Za-z_][\w.]*(:[A-Za-z_][\w.]*)?$",
+                                  max_length=200), AfterValidator(_loadable)]
 
 
 class EyeSection(Strict):
@@ -181,8 +192,13 @@ class CpdSection(Strict):
 
 
 class PipelineSection(Strict):
+    """method: seed 000's pipeline ("icp", "cpd") or a plugin (``methods``), called with
+    ``params``; every method fails the run past ``timeout_s``."""
+
     curvature_correction: bool = True
-    method: Literal["icp", "cpd"] = "icp"
+    method: Literal["icp", "cpd"] | MethodName = "icp"
+    params: dict[str, Any] = {}
+    timeout_s: float = Field(600.0, gt=0.0, le=86400.0)
     icp: IcpSection = IcpSection()
     cpd: CpdSection = CpdSection()
 

@@ -24,6 +24,7 @@ from sim.trajectories import SPACINGS
 
 from ..errors import ConfigurationError
 from ..seeds import streams
+from .methods import BUILTIN, MethodSpec, method_spec
 from .schema import CpdSection, IcpSection, PipelineSection, Scenario
 from .worlds import world_value
 
@@ -175,6 +176,7 @@ class RegistrationSpecs:
     annotator: AnnotatorSpec
     pipeline: RegistrationConfig
     evaluation: EvaluationSpec
+    method: MethodSpec
 
 
 def resolve(scn: Scenario) -> RegistrationSpecs:
@@ -192,13 +194,15 @@ def resolve(scn: Scenario) -> RegistrationSpecs:
         oct=_oct(scn, None if diagnosis == eye else diagnosis),
         annotator=_annotator(scn),
         pipeline=pipeline_config(scn.pipeline),
-        evaluation=EvaluationSpec(scn.evaluation.reference))
+        evaluation=EvaluationSpec(scn.evaluation.reference),
+        method=method_spec(scn.pipeline.method, scn.pipeline.params, scn.pipeline.timeout_s))
 
 
 def pipeline_config(pipeline: PipelineSection) -> RegistrationConfig:
     """The octreg configuration of a scenario's [pipeline] section, SI."""
+    builtin = pipeline.method if pipeline.method in BUILTIN else "icp"   # a plugin: unused
     return RegistrationConfig(curvature_correction=pipeline.curvature_correction,
-                              method=pipeline.method, icp=_icp(pipeline.icp),
+                              method=builtin, icp=_icp(pipeline.icp),
                               cpd=_cpd(pipeline.cpd), chamfer_crop="auto")
 
 
