@@ -5,15 +5,19 @@ Seed 001: needle-tip localisation, the OCT -> robot map, refraction dewarping.
 """
 
 from .alignment import initial_alignment
+from .auto_landmarks import detect_landmarks
 from .calibration import AffineMap, calibration_positions, fit_affine_lm
 from .clouds import iioct_points
 from .cpd import NonrigidResult, cpd_nonrigid, transfer_displacements
 from .curvature import correct_curvature, target_sphere_center
+from .curvature_ellipsoid import EllipsoidMap, ellipsoid_correction, ellipsoid_map
+from .ellipsoid import Ellipsoid, fit_ellipsoid
 from .errors import (
                      ConfigurationError,
                      DegenerateFitError,
                      InvalidCloudError,
                      InvalidModelError,
+                     LandmarkNotFoundError,
                      MethodError,
                      MissingLandmarkError,
                      NeedleNotFoundError,
@@ -24,6 +28,7 @@ from .errors import (
 )
 from .icp import RegistrationResult, estimate_normals, icp_point_to_plane
 from .landmarks import Landmarks
+from .methods import Method, register_with
 from .metrics import (
                      chamfer_distance,
                      crop_to_cylinder,
@@ -32,7 +37,6 @@ from .metrics import (
                      overlap_radius,
                      target_registration_error,
 )
-from .methods import Method, register_with
 from .needle import ThresholdTipDetector, TipDetection, TipDetector, locate_tip
 from .pipeline import (
                      CPDConfig,
@@ -47,15 +51,17 @@ from .segmentation import R_ZUP_OCT, cscan_surface, mscan_distances, to_zup
 from .sphere import Sphere, fit_sphere
 
 __all__ = [
-    "AffineMap", "ConfigurationError", "InvalidModelError", "LocalSurface", "NeedleNotFoundError",
-    "ThresholdTipDetector", "TipDetection", "TipDetector", "TotalInternalReflectionError",
-    "calibration_positions", "dewarp", "fit_affine_lm", "local_surface", "locate_tip",
-    "snell_angle", "NonrigidResult", "cpd_nonrigid", "transfer_displacements",
-    "DegenerateFitError", "ICPConfig", "InvalidCloudError", "Landmarks", "MissingLandmarkError",
-    "CPDConfig", "OctregError", "PipelineResult", "R_ZUP_OCT", "RegistrationConfig", "RegistrationFailedError",
-    "RegistrationResult", "Sphere", "SurfaceCloud", "TooFewPointsError", "chamfer_distance",
-    "correct_curvature", "crop_to_cylinder", "cscan_surface", "estimate_normals", "fit_sphere",
-    "icp_point_to_plane", "iioct_points", "initial_alignment", "mfme", "mscan_distances",
-    "nearest_distances", "overlap_radius", "register", "target_registration_error",
-    "target_sphere_center", "to_zup", "Method", "MethodError", "register_with",
+    "AffineMap", "calibration_positions", "chamfer_distance", "ConfigurationError",
+    "correct_curvature", "cpd_nonrigid", "CPDConfig", "crop_to_cylinder", "cscan_surface",
+    "DegenerateFitError", "detect_landmarks", "dewarp", "Ellipsoid", "ellipsoid_correction",
+    "ellipsoid_map", "EllipsoidMap", "estimate_normals", "fit_affine_lm", "fit_ellipsoid",
+    "fit_sphere", "icp_point_to_plane", "ICPConfig", "iioct_points", "initial_alignment",
+    "InvalidCloudError", "InvalidModelError", "LandmarkNotFoundError", "Landmarks",
+    "local_surface", "LocalSurface", "locate_tip", "Method", "MethodError", "mfme",
+    "MissingLandmarkError", "mscan_distances", "nearest_distances", "NeedleNotFoundError",
+    "NonrigidResult", "OctregError", "overlap_radius", "PipelineResult", "R_ZUP_OCT", "register",
+    "register_with", "RegistrationConfig", "RegistrationFailedError", "RegistrationResult",
+    "snell_angle", "Sphere", "SurfaceCloud", "target_registration_error", "target_sphere_center",
+    "ThresholdTipDetector", "TipDetection", "TipDetector", "to_zup", "TooFewPointsError",
+    "TotalInternalReflectionError", "transfer_displacements",
 ]

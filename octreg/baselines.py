@@ -65,11 +65,14 @@ def fpfh_ransac(source: SurfaceCloud, target: SurfaceCloud, params: dict) -> np.
     voxel = p["voxel_um"] * UM
     (src, f_src), (tgt, f_tgt) = _features(source.points, p), _features(target.points, p)
     o3d.utility.random.seed(int(p["seed"]))
-    coarse = reg.registration_ransac_based_on_feature_matching(
-        src, tgt, f_src, f_tgt, True, p["match_distance_voxels"] * voxel,
-        reg.TransformationEstimationPointToPoint(False), 3,
-        [reg.CorrespondenceCheckerBasedOnDistance(p["match_distance_voxels"] * voxel)],
-        reg.RANSACConvergenceCriteria(int(p["ransac_iterations"]), p["ransac_confidence"]))
+    # its "too few correspondences after mutual filter" warning would flood a sweep's console
+    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+        coarse = reg.registration_ransac_based_on_feature_matching(
+            src, tgt, f_src, f_tgt, True, p["match_distance_voxels"] * voxel,
+            reg.TransformationEstimationPointToPoint(False), 3,
+            [reg.CorrespondenceCheckerBasedOnDistance(p["match_distance_voxels"] * voxel)],
+            reg.RANSACConvergenceCriteria(int(p["ransac_iterations"]),
+                                          p["ransac_confidence"]))
     fine = reg.registration_icp(
         _cloud(source.points), _with_normals(target.points, p["normal_neighbours"]),
         p["icp_distance_um"] * UM, coarse.transformation,

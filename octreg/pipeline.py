@@ -25,6 +25,8 @@ import numpy as np
 from .alignment import initial_alignment
 from .cpd import CPDConfig, NonrigidResult, cpd_nonrigid, transfer_displacements, voxel_downsample
 from .curvature import correct_curvature
+from .curvature_ellipsoid import EllipsoidMap, ellipsoid_map
+from .ellipsoid import fit_ellipsoid
 from .errors import ConfigurationError, InvalidCloudError
 from .icp import ICPConfig, RegistrationResult, icp_point_to_plane
 from .landmarks import Landmarks
@@ -53,22 +55,26 @@ class SurfaceCloud:
 
 
 METHODS = ("icp", "cpd")
+CURVATURE_MODELS = ("sphere", "ellipsoid")
 
 
 @dataclass(frozen=True)
 class RegistrationConfig:
-    """curvature_correction: run eq. 3; method: "icp" or "cpd" for step 4; chamfer_crop:
-    None, a radius [m] or "auto"; icp, cpd: the settings of step 4 (library defaults in
-    ``ICPConfig``, ``CPDConfig``)."""
+    """curvature_correction: run eq. 3; curvature_model: its "sphere" (seed 000) or the
+    "ellipsoid" it proposes (``curvature_ellipsoid``); method: "icp" or "cpd" for step 4;
+    chamfer_crop: None, a radius [m] or "auto"; icp, cpd: the settings of step 4 (library
+    defaults in ``ICPConfig``, ``CPDConfig``)."""
 
     curvature_correction: bool = True
     icp: ICPConfig = field(default_factory=ICPConfig)
     chamfer_crop: str | float | None = "auto"
     method: str = "icp"
     cpd: CPDConfig = field(default_factory=CPDConfig)
+    curvature_model: str = "sphere"
 
     def __post_init__(self):
         as_choice(self.method, "method", METHODS)
+        as_choice(self.curvature_model, "curvature_model", CURVATURE_MODELS)
         if not isinstance(self.curvature_correction, (bool, np.bool_)):
             raise ConfigurationError(f"curvature_correction: expected True or False, got "
                                      f"{self.curvature_correction!r}")
@@ -119,7 +125,7 @@ class PipelineResult:
     sphere_source: Sphere
     sphere_target: Sphere
     sphere_corrected: Sphere
-    curvature_map: CurvatureMap | None
+    curvature_map: CurvatureMap | EllipsoidMap | None
     raw: np.ndarray
     corrected: np.ndarray
     aligned: np.ndarray
@@ -172,8 +178,7 @@ def register(source: SurfaceCloud, target: SurfaceCloud,
     sphere_src, sphere_tgt = fit_sphere(source.points), fit_sphere(target.points)
     clock.lap("sphere_fit")
     # 2. curvature correction (eq. 3): landmarks and fiducials move with the cloud
-    cmap = (CurvatureMap(sphere_src, sphere_tgt.radius, source.landmarks.fovea)
-            if config.curvature_correction else None)
+    cmap = _curvature_map(config, source, target, sphere_src, sphere_tgt)
     corrected, extra = _deform(cmap, source)
     sphere_cc = fit_sphere(corrected) if cmap is not None else sphere_src
     clock.lap("curvature_correction")
@@ -230,6 +235,18 @@ def judged(moved: np.ndarray, n: int, has_fiducials: bool, target: SurfaceCloud,
     return Judged(registered, Landmarks.from_array(extra[:2]), fid, error, cd)
 
 
+def _curvature_map(config: RegistrationConfig, source: SurfaceCloud, target: SurfaceCloud,
+                   sphere_src: Sphere, sphere_tgt: Sphere):
+    """Step 2's map: eq. 3 on the fitted spheres, on fitted ellipsoids, or None (no CC)."""
+    if not config.curvature_correction:
+        return None
+    if config.curvature_model == "sphere":
+        return CurvatureMap(sphere_src, sphere_tgt.radius, source.landmarks.fovea)
+    return ellipsoid_map(fit_ellipsoid(source.points), fit_ellipsoid(target.points),
+                         source.landmarks, target.landmarks, origin_src=sphere_src.center,
+                         origin_tgt=sphere_tgt.center)
+
+
 def _checked_inputs(source, target, config) -> RegistrationConfig:
     """The config to use, after checking the argument types of ``register``."""
     for name, cloud in (("source", source), ("target", target)):
@@ -264,7 +281,7 @@ def annotations(cloud: SurfaceCloud) -> np.ndarray:
     return extra if cloud.fiducials is None else np.vstack([extra, cloud.fiducials])
 
 
-def _deform(cmap: CurvatureMap | None, source: SurfaceCloud):
+def _deform(cmap: CurvatureMap | EllipsoidMap | None, source: SurfaceCloud):
     """(corrected cloud, corrected [fovea, onh, *fiducials]) under the CC map (or unchanged)."""
     extra = annotations(source)
     if cmap is None:

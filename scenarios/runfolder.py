@@ -72,8 +72,11 @@ def execute_into(planned, where: Path, folder: Path, execute, rerun: str,
 
 
 def result_row(planned, outcome) -> dict:
-    """The table row of a finished run: labels, status, scalar figures, stage timings, cells."""
-    return planned.labels | {"status": outcome.status} | cells(outcome.figures) | outcome.cells
+    """The table row of a finished run: labels, status, scalar figures, stage timings, cells;
+    a label wins over a figure of its name (the leaderboard's method "icp_nocc" is the
+    pipeline's "icp")."""
+    return planned.labels | cells(outcome.figures) | outcome.cells | planned.labels \
+        | {"status": outcome.status}
 
 
 def cells(figures: dict) -> dict:

@@ -138,7 +138,7 @@ def write_leaderboard_report(folder: Path, rows: list[dict]) -> Path:
     leaderboard.png."""
     folder = Path(folder)
     seeds = sorted({r.get("seed") for r in rows}, key=str)
-    worlds = sorted({str(r.get("world")) for r in rows})
+    worlds = sorted({str(r["world"]) for r in rows if r.get("world")})
     parts = [f"# Leaderboard ({', '.join(worlds)} world, {len(seeds)} seed(s))", "",
              "Medians (quartiles) over every configuration and seed; µm, time in s (the "
              "method's own stages: sphere fits, CC, alignment and ICP/CPD, or the plugin "
@@ -149,13 +149,15 @@ def write_leaderboard_report(folder: Path, rows: list[dict]) -> Path:
                        ("cd_floor_um", "CD floor (perfect registration)")):
         parts += [f"## {title} (µm, mean ± 95 % CI over seeds)", "",
                   configuration_markdown(rows, fig), ""]
-    parts += ["![true TRE per configuration](leaderboard.png)", ""]
+    parts += ["![true TRE per configuration: each seed a dot, the median a bar]"
+              "(leaderboard.png)", ""]
     leaderboard_png(rows, folder / "leaderboard.png")
     return write_text(folder / "leaderboard.md", "\n".join(parts))
 
 
 def leaderboard_png(rows: list[dict], out: Path) -> Path:
-    """True TRE per configuration, one marker series per method (mean, 95 % CI bars)."""
+    """True TRE per configuration, one colour per method: every seed's value as a dot, the
+    median as a bar (a log axis: a 95 % interval of three seeds would reach below zero)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -165,12 +167,14 @@ def leaderboard_png(rows: list[dict], out: Path) -> Path:
     fig, ax = plt.subplots(figsize=(9.0, 4.2), dpi=120)
     width = 0.8 / max(len(methods), 1)
     for k, m in enumerate(methods):
-        stats = [cell_stats([r.get("tre_um") for r in rows if r.get("method") == m
-                             and (r.get("eye"), r.get("trajectory"), r.get("spacing")) == c])
-                 for c in configs]
-        x = np.arange(len(configs)) - 0.4 + width * (k + 0.5)
-        ax.errorbar(x, [s[""] for s in stats], yerr=[np.nan_to_num(s["_ci95"]) for s in stats],
-                    fmt="o", capsize=2, label=m, markersize=4)
+        colour = f"C{k % 10}"
+        for i, c in enumerate(configs):
+            v = _values(rows, m, c)
+            x = i - 0.4 + width * (k + 0.5)
+            ax.scatter(np.full(len(v), x), v, s=8, color=colour, alpha=0.6,
+                       label=m if i == 0 else None)
+            if len(v):
+                ax.hlines(np.median(v), x - width / 2, x + width / 2, color=colour, lw=2)
     ax.set_yscale("log")
     ax.set_xticks(range(len(configs)), ["\n".join(map(str, c)) for c in configs], fontsize=7)
     ax.set_ylabel("true TRE (µm)")
@@ -180,3 +184,10 @@ def leaderboard_png(rows: list[dict], out: Path) -> Path:
     fig.savefig(out)
     plt.close(fig)
     return out
+
+
+def _values(rows: list[dict], method: str, config: tuple) -> np.ndarray:
+    """The finite true TREs [µm] of ``method``'s runs in ``config``."""
+    v = np.array([number(r.get("tre_um")) for r in rows if r.get("method") == method
+                  and (r.get("eye"), r.get("trajectory"), r.get("spacing")) == config])
+    return v[np.isfinite(v)]

@@ -68,7 +68,7 @@ def load_method(name: str) -> Callable | None:
         return None
     fn = _from_module(name) if ":" in name else _from_entry_point(name)
     if not callable(fn):
-        raise ValueError(f"pipeline.method {name!r}: expected a callable, got "
+        raise ValueError(f"{name!r}: expected a callable, got "
                          f"{type(fn).__name__}")
     return fn
 
@@ -78,11 +78,11 @@ def _from_module(name: str):
     try:
         obj = importlib.import_module(module)
     except ImportError as exc:
-        raise ValueError(f"pipeline.method {name!r}: cannot import {module!r} ({exc}); "
+        raise ValueError(f"{name!r}: cannot import {module!r} ({exc}); "
                          f"expected one of {valid_names()}") from None
     for part in attr.split("."):
         if not hasattr(obj, part):
-            raise ValueError(f"pipeline.method {name!r}: module {module!r} has no {attr!r}")
+            raise ValueError(f"{name!r}: module {module!r} has no {attr!r}")
         obj = getattr(obj, part)
     return obj
 
@@ -90,7 +90,7 @@ def _from_module(name: str):
 def _from_entry_point(name: str):
     found = [ep for ep in entry_points(group=GROUP) if ep.name == name]
     if not found:
-        raise ValueError(f"pipeline.method {name!r}: no such method; expected one of "
+        raise ValueError(f"{name!r}: no such method; expected one of "
                          f"{valid_names()}")
     return found[0].load()
 

@@ -21,6 +21,7 @@ from octreg import (
     PipelineResult,
     SurfaceCloud,
     chamfer_distance,
+    detect_landmarks,
     fit_sphere,
     nearest_distances,
     overlap_radius,
@@ -160,7 +161,19 @@ def _annotate(specs, acquirer: Acquirer, oct_cloud, target_cloud: IioctCloud,
     target = annotate_iioct(specs.annotator, at.truth, target_cloud, reference,
                             rngs["annotate_iioct"], eye=scene.eye,
                             T_world_eye=at.T_world_eye, T_measured_world=frame)
+    if specs.annotator.landmarks == "auto":
+        wire = scene.eye.fovea_is_wire
+        source = acquirer.memo(("auto_oct", specs.annotator, specs.scene, specs.oct,
+                                specs.seed), lambda: detected(source, wire))
+        target = detected(target, wire)
     return source, target
+
+
+def detected(cloud: SurfaceCloud, wire: bool) -> SurfaceCloud:
+    """``cloud`` with its fovea and ONH found in its points (``octreg.detect_landmarks``; the
+    central wire's middle as the fovea of an eye whose fovea is a wire), its fiducials kept."""
+    found = detect_landmarks(cloud.points, fovea="wire" if wire else "pit")
+    return SurfaceCloud(cloud.points, found, cloud.fiducials)
 
 
 def status(figures: dict) -> str:
@@ -258,6 +271,7 @@ def _figures(scn, res, oct_cloud, target, acquisition_s, sim_s) -> dict:
         "n_oct_points": int(len(oct_cloud.points)),
         "acquisition_time_s": acquisition_s,
         "method": res.method,
+        "landmarks": scn.pipeline.landmarks,
         "icp": _icp_figures(res),
         "cpd": _cpd_figures(res),
         "timings_s": {"simulation": sim_s, **res.timings_s},

@@ -5,6 +5,7 @@ The field defaults here are the scenario's defaults; ``scenarios.schema.load`` r
 
 from __future__ import annotations
 
+import re
 from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, Field, ValidationInfo, field_validator
@@ -13,19 +14,22 @@ from sim.deformation import ShapeWorld
 from sim.trajectories import SAFETY_MARGIN
 
 from ..strict import Name, Seed, Strict, count
-from .methods import load_method
+from .methods import load_method, valid_names
 
 Positive = Annotated[float, Field(gt=0.0)]
 
 
 def _loadable(name: str) -> str:
+    if not re.fullmatch(METHOD_PATTERN, name):
+        raise ValueError(f"expected {valid_names()}, got {name!r}")
     load_method(name)                  # ValueError with the valid choices
     return name
 
 
-# an entry point of the group eyesim.methods, or package.module:function
-MethodName = Annotated[str, Field(pattern=r"^[A-Za-z_][\w.]*(:[A-Za-z_][\w.]*)?$",
-                                  max_length=200), AfterValidator(_loadable)]
+METHOD_PATTERN = r"[A-Za-z_][\w.]*(:[A-Za-z_][\w.]*)?"
+# seed 000's pipeline, an entry point of the group eyesim.methods, or package.module:function
+MethodName = Annotated[Literal["icp", "cpd"] | Annotated[str, Field(max_length=200)],
+                       AfterValidator(_loadable)]
 
 
 class EyeSection(Strict):
@@ -36,6 +40,9 @@ class EyeSection(Strict):
 
     preset: Literal["model_eye", "porcine"]
     closed_sky: bool = False
+    # an ellipsoidal retina: semi-axes along the eye frame's x (nasal), y and z (the visual
+    # axis; the fovea's distance from the centre). None: the preset's sphere
+    semi_axes_mm: tuple[Positive, Positive, Positive] | None = None
     shape_residual_um: float | None = Field(None, ge=0.0, le=2000.0)   # sphere-fit RMS
     blister_count: count(0, 50) | None = None
     blister_radius_mm: float = Field(round(ShapeWorld().blister_radius / 1e-3, 9), gt=0.0,
@@ -193,10 +200,16 @@ class CpdSection(Strict):
 
 class PipelineSection(Strict):
     """method: seed 000's pipeline ("icp", "cpd") or a plugin (``methods``), called with
-    ``params``; every method fails the run past ``timeout_s``."""
+    ``params``; every method fails the run past ``timeout_s``. A plugin gets the clouds raw
+    (no CC) with the landmarks of ``landmarks``."""
 
     curvature_correction: bool = True
-    method: Literal["icp", "cpd"] | MethodName = "icp"
+    # the eq. 3 model: seed 000's sphere, or the ellipsoid it proposes (octreg.ellipsoid)
+    curvature_model: Literal["sphere", "ellipsoid"] = "sphere"
+    # fovea and ONH of the initial alignment: annotated, or found in each cloud
+    # (octreg.detect_landmarks; porcine: the central wire stands in for the fovea)
+    landmarks: Literal["annotated", "auto"] = "annotated"
+    method: MethodName = "icp"
     params: dict[str, Any] = {}
     timeout_s: float = Field(600.0, gt=0.0, le=86400.0)
     icp: IcpSection = IcpSection()

@@ -105,9 +105,12 @@ class AnnotatorSpec:
     "fitted": wire_points clicked along each wire up to wire_span [m] from the crossing, lines
     fitted and intersected. A fiducial on a lone wire is clicked at the wire's middle, along-wire
     std wire_midpoint_fraction x its length ("fitted": projected onto the wire's fitted line).
+    landmarks: "annotated" (the models above) | "auto": fovea and ONH found in each cloud by
+    ``octreg.detect_landmarks`` (the fiducials stay annotated: they judge, not register).
     """
 
     FOVEA_MODELS = ("gaussian", "pit")                 # class constants, not fields
+    LANDMARK_SOURCES = ("annotated", "auto")
     ONH_MODELS = ("gaussian", "centre", "boundary")
     FIDUCIAL_MODELS = ("gaussian", "click", "fitted")
 
@@ -123,6 +126,7 @@ class AnnotatorSpec:
     wire_points: int = 16
     wire_span: float = 0.8e-3
     wire_midpoint_fraction: float = 0.02
+    landmarks: str = "annotated"
 
     def __post_init__(self):
         for name, ok, expected in self._checks():
@@ -140,6 +144,8 @@ class AnnotatorSpec:
             return isinstance(v, int) and not isinstance(v, bool) and v >= low
 
         return (("fovea", self.fovea in self.FOVEA_MODELS, f"one of {list(self.FOVEA_MODELS)}"),
+                ("landmarks", self.landmarks in self.LANDMARK_SOURCES,
+                 f"one of {list(self.LANDMARK_SOURCES)}"),
                 ("onh", self.onh in self.ONH_MODELS, f"one of {list(self.ONH_MODELS)}"),
                 ("fiducials", self.fiducials in self.FIDUCIAL_MODELS,
                  f"one of {list(self.FIDUCIAL_MODELS)}"),
@@ -202,6 +208,7 @@ def pipeline_config(pipeline: PipelineSection) -> RegistrationConfig:
     """The octreg configuration of a scenario's [pipeline] section, SI."""
     builtin = pipeline.method if pipeline.method in BUILTIN else "icp"   # a plugin: unused
     return RegistrationConfig(curvature_correction=pipeline.curvature_correction,
+                              curvature_model=pipeline.curvature_model,
                               method=builtin, icp=_icp(pipeline.icp),
                               cpd=_cpd(pipeline.cpd), chamfer_crop="auto")
 
@@ -280,14 +287,18 @@ def shape_world(scn: Scenario) -> ShapeWorld:
 def _eyes(scn: Scenario) -> tuple[EyeSpec, EyeSpec]:
     """(the eye at the diagnostic OCT, the eye at surgery): the preset, shaped and changed as
     the scenario's world says (the preset itself where nothing changes it)."""
-    return _drawn_eyes(scn.eye.preset, shape_world(scn), scn.seed)
+    axes = None if scn.eye.semi_axes_mm is None else tuple(a * MM for a in scn.eye.semi_axes_mm)
+    return _drawn_eyes(scn.eye.preset, shape_world(scn), scn.seed, axes)
 
 
 @lru_cache(maxsize=64)
-def _drawn_eyes(name: str, world: ShapeWorld, seed: int) -> tuple[EyeSpec, EyeSpec]:
-    """``_eyes`` of a preset in a shape world for a seed, drawn once per process (the runs of a
-    sweep share them)."""
+def _drawn_eyes(name: str, world: ShapeWorld, seed: int,
+                semi_axes: tuple[float, float, float] | None = None) -> tuple[EyeSpec, EyeSpec]:
+    """``_eyes`` of a preset (made ellipsoidal by ``semi_axes`` [m], the fovea at the third)
+    in a shape world for a seed, drawn once per process (the runs of a sweep share them)."""
     base = preset(name)
+    if semi_axes is not None:
+        base = replace(base, semi_axes=semi_axes, radius=semi_axes[2])
     dilates = world.iop_change_mmhg != 0 and np.isfinite(world.rigidity)
     if world.shape_residual == 0 and world.blister_count == 0 and not dilates:
         return base, base
@@ -330,7 +341,8 @@ def _annotator(scn: Scenario) -> AnnotatorSpec:
                          onh_centre_fraction=a.onh_centre_fraction,
                          onh_rim_fraction=a.onh_rim_fraction, onh_rim_points=a.onh_rim_points,
                          wire_points=a.wire_points, wire_span=a.wire_span_mm * MM,
-                         wire_midpoint_fraction=a.wire_midpoint_fraction)
+                         wire_midpoint_fraction=a.wire_midpoint_fraction,
+                         landmarks=scn.pipeline.landmarks)
 
 
 def _trajectory(scn: Scenario) -> TrajectorySpec:

@@ -16,8 +16,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from octreg import Landmarks, MethodError, SurfaceCloud
-from octreg import baselines
+from octreg import Landmarks, MethodError, SurfaceCloud, baselines
 from scenarios.errors import ScenarioError
 from scenarios.overrides import with_value
 from scenarios.registration import methods
