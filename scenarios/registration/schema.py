@@ -17,6 +17,7 @@ from ..strict import Name, Seed, Strict, count
 from .methods import load_method, valid_names
 
 Positive = Annotated[float, Field(gt=0.0)]
+SemiAxis = Annotated[float, Field(ge=5.0, le=20.0)]     # [mm] of a retina, human to porcine
 
 
 def _loadable(name: str) -> str:
@@ -42,7 +43,7 @@ class EyeSection(Strict):
     closed_sky: bool = False
     # an ellipsoidal retina: semi-axes along the eye frame's x (nasal), y and z (the visual
     # axis; the fovea's distance from the centre). None: the preset's sphere
-    semi_axes_mm: tuple[Positive, Positive, Positive] | None = None
+    semi_axes_mm: tuple[SemiAxis, SemiAxis, SemiAxis] | None = None
     shape_residual_um: float | None = Field(None, ge=0.0, le=2000.0)   # sphere-fit RMS
     blister_count: count(0, 50) | None = None
     blister_radius_mm: float = Field(round(ShapeWorld().blister_radius / 1e-3, 9), gt=0.0,

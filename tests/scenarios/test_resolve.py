@@ -57,7 +57,8 @@ def candidates(value, tp) -> list:
         return [value + 1, value - 1]
     if isinstance(value, float):
         return [v for v in (value * 1.5, value * 0.5, value + 1.0, 0.1) if v != value]
-    return choices + [True, False, 1.0, 1, 20.0]    # None: an optional (world's) value
+    # None: an optional (world's) value, or an optional vector (eye.semi_axes_mm)
+    return choices + [True, False, 1.0, 1, 20.0, [10.0, 9.8, 9.6]]
 
 
 def perturbations(scn, key: str, value, resolve=None, required: bool = True) -> list:
