@@ -44,6 +44,9 @@ _CELL, _FINE = 100e-6, 60e-6          # [m] grid cell (features ~0.5 mm), least 
 _BLOB, _SURROUND, _MIN_RESPONSE, _MIN_DEPTH = 0.3e-3, 1.2e-3, 25e-6, 50e-6
 _RINGS = np.arange(0.0, 1.65e-3, 0.1e-3)    # [m] profile radii; the porcine rim is at 1 mm
 _CREST, _ANGLES = _RINGS >= 0.5e-3, np.linspace(0.0, 2 * np.pi, 16, endpoint=False)
+# a candidate must be seen all round out to 0.9 mm: between a sparse spiral's coils (1 mm
+# apart) the smoothing makes false depressions deeper than the pit
+_COVERED, _MIN_COVER = _RINGS <= 0.9e-3, 0.7
 # [m] wires: background scale, raised threshold, core half-width, least median core height
 _BACKGROUND, _RAISED, _CORE, _WIRE_HEIGHT = 0.25e-3, 50e-6, 40e-6, 60e-6
 _WIRE_LENGTH, _WIRE_WIDTH = 0.8e-3, 0.1e-3     # least length, most width
@@ -194,7 +197,8 @@ class _Surface:
         rings = uv + _RINGS[:, None, None] * np.column_stack([np.cos(_ANGLES), np.sin(_ANGLES)])
         vals = self.grid.sample(self.fine, rings.reshape(-1, 2)).reshape(len(_RINGS), -1)
         seen = np.isfinite(vals).sum(axis=1) >= len(_ANGLES) // 4
-        if not seen[0] or not seen[_CREST].any():
+        if not seen[0] or not seen[_CREST].any() or \
+                np.isfinite(vals[_COVERED]).mean() < _MIN_COVER:
             return None
         profile = np.nanmedian(np.where(seen[:, None], vals, 0.0), axis=1)
         crest = profile[_CREST & seen]

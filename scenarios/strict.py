@@ -28,7 +28,9 @@ def format_errors(exc: ValidationError, source: str) -> str:
     for err in exc.errors():
         where = ".".join(str(p) for p in err["loc"]) or "(top level)"
         given = err.get("input")
-        shown = "" if err["type"] == "missing" else f" (got {given!r})"
+        # a whole section (a check across its keys) is not repeated back
+        shown = "" if err["type"] == "missing" or isinstance(given, dict) else \
+            f" (got {given!r})"
         lines.append(f"  {where}: {_expected(err)}{shown}")
     return "\n".join(lines)
 

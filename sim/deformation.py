@@ -107,9 +107,10 @@ def draw_shape_modes(rng: np.random.Generator, spec: EyeSpec, residual: float,
         return shape_residual(dataclasses.replace(spec, shape_modes=modes(scale))) - residual
 
     if gap(0.0) >= 0:
-        raise ConfigurationError(f"residual: expected more than the base shape's "
-                                 f"{(gap(0.0) + residual) * 1e6:.2f} µm, got "
-                                 f"{residual * 1e6:.2f} µm")
+        raise ConfigurationError(f"shape residual: expected more than the base shape's own "
+                                 f"sphere-fit RMS {(gap(0.0) + residual) * 1e6:.2f} µm (an "
+                                 f"ellipsoidal eye's), which shape modes cannot lower, or 0 "
+                                 f"for no modes; got {residual * 1e6:.2f} µm")
     hi = residual ** 2 / (gap(residual) + residual)            # the linear estimate
     while gap(hi) < 0:
         hi *= 1.5

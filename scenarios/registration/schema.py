@@ -8,7 +8,7 @@ from __future__ import annotations
 import re
 from typing import Annotated, Any, Literal
 
-from pydantic import AfterValidator, Field, ValidationInfo, field_validator
+from pydantic import AfterValidator, Field, ValidationInfo, field_validator, model_validator
 
 from sim.deformation import ShapeWorld
 from sim.trajectories import SAFETY_MARGIN
@@ -215,6 +215,14 @@ class PipelineSection(Strict):
     timeout_s: float = Field(600.0, gt=0.0, le=86400.0)
     icp: IcpSection = IcpSection()
     cpd: CpdSection = CpdSection()
+
+    @model_validator(mode="after")
+    def _params_for_a_plugin(self):
+        if self.params and self.method in ("icp", "cpd"):
+            raise ValueError(f"params: a plugin method's parameters, but method is the built-in "
+                             f"{self.method!r} (set its keys under pipeline.{self.method}); got "
+                             f"{sorted(self.params)}")
+        return self
 
 
 class EvaluationSection(Strict):

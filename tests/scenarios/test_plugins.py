@@ -48,6 +48,11 @@ def test_a_bad_method_is_a_schema_error_with_the_choices(name, words):
     assert words in str(info.value)
 
 
+def test_params_are_refused_for_a_builtin_method():
+    with pytest.raises(ScenarioError, match="pipeline.icp"):
+        with_value(load(SCENARIO), "pipeline.params", {"max_distance_um": 30.0})
+
+
 def test_method_keys_reach_the_specs():
     scn = with_value(with_value(load(SCENARIO), "pipeline.method", "gicp"),
                      "pipeline.params", {"max_distance_um": 30.0})

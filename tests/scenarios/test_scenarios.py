@@ -41,6 +41,11 @@ def _reduced(scn):
     return scn.model_copy(update={"oct": scn.oct.model_copy(update={"grid": REDUCED_GRID})})
 
 
+def _own_reference(scn):
+    """Judged against its own cloud: no dense reference scan (tests of what is recorded)."""
+    return with_value(scn, "evaluation.reference", "trajectory")
+
+
 def test_twelve_scenarios_ship_and_validate():
     assert len(FILES) == 12
     for f in FILES:
@@ -174,7 +179,7 @@ def test_rerun_recording_verifies(tmp_path):
     rerun = shutil.which("rerun", path=str(Path(sys.executable).parent))
     assert rerun, "the rerun CLI ships with rerun-sdk"
     subprocess.run([rerun, "analytics", "disable"], capture_output=True)
-    scn = _reduced(load(REGISTRATION_FILES / "model_eye_T2_S3.toml"))
+    scn = _own_reference(_reduced(load(REGISTRATION_FILES / "model_eye_T2_S3.toml")))
     rec = make_recorder("save", "test", tmp_path / "recording.rrd")
     run(scn, Acquirer(), rec)
     rec.close()
@@ -223,7 +228,8 @@ def test_rerun_spawn_streams_to_a_listening_viewer(tmp_path):
     try:
         _wait_for_port(port)
         rec = make_recorder("spawn", "spawned", None, port=port)
-        run(_reduced(load(REGISTRATION_FILES / "model_eye_T2_S3.toml")), Acquirer(), rec)
+        run(_own_reference(_reduced(load(REGISTRATION_FILES / "model_eye_T2_S3.toml"))),
+            Acquirer(), rec)
         rec.close()
     finally:
         _stop_sink(server)
@@ -243,8 +249,8 @@ def test_a_failed_run_leaves_no_recording(tmp_path):
 
 def test_sweep_recordings_verify(tmp_path):
     rerun = shutil.which("rerun", path=str(Path(sys.executable).parent))
-    runs = [replace(r, scenario=r.scenario.model_copy(update={"oct": r.scenario.oct.model_copy(
-                update={"grid": (128, 32)})}))
+    runs = [replace(r, scenario=_own_reference(r.scenario.model_copy(update={
+                "oct": r.scenario.oct.model_copy(update={"grid": (128, 32)})})))
             for r in plan_runs(SweepFilter(trajectories=("T2",), spacings=("S3",),
                                            eyes=("model_eye",), cc=(True,)))]
     sweep(runs, tmp_path, rerun="save")
