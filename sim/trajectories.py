@@ -1,8 +1,16 @@
-"""Scan trajectories of seed 000 (Fig. 3): T1 and T2 at spacings S1–S3.
+"""Scan trajectories of seed 000 (Fig. 3): T1 and T2 at spacings S1–S3, and the shorter
+designs its discussion proposes.
 
 T1: a 10 x 10 mm serpentine grid centred on the fovea (the ONH in its periphery).
 T2: a 5 x 5 mm grid on the fovea, a 2 x 2 mm grid on the ONH and a spiral from the fovea,
     5 coils out to 5 mm radius.
+T3: "small patches over the fovea and the ONH" (seed 000): 2 x 2 mm grids on each, and a ring
+    about the fovea through the ONH's distance, which ties the two and spans the cap that
+    the sphere fit and the rotation about the eye centre need.
+R1: a sparse scan "gathered during the vitrectomy": straight strokes from the fovea through
+    R1_STROKES points drawn uniformly in the 10 mm disc about it (a ``numpy.random.Generator``),
+    passing the ONH halfway: the landmarks of the initial alignment lie on the path.
+csv: a user's path, (K, 2) eye-frame x, y [m] waypoints joined by straight lines.
 Spacing S is both the distance between grid lines and between consecutive samples along the
 path (the robot moves at S x rate). Patterns are 2-D, in the tangent plane of the retina at the
 fovea (eye-frame x, y [m]); ``plan`` lifts them to tip poses ``standoff`` before the eye's
@@ -23,9 +31,12 @@ from .eye import EyeSpec
 from .frames import apply, as_transform
 
 SPACINGS = {"S1": 50e-6, "S2": 150e-6, "S3": 300e-6}
-TRAJECTORIES = ("T1", "T2")
+TRAJECTORIES = ("T1", "T2", "T3", "R1", "csv")
+SUBSAMPLED = ("T1", "T2")   # the designs a dense S1 scan holds (``subsample``)
 SPIRAL_COILS = 5
 SPIRAL_RADIUS = 5e-3
+PATCH = 2e-3                # [m] side of T3's (and T2's) ONH patch and of T3's fovea patch
+R1_STROKES, R1_RADIUS = 8, 5e-3
 # The smallest standoff [m] a path may ask for (scenario key ``trajectory.safety_margin_mm``):
 # the probe's end face (Ø 0.5 mm, assets/instruments/iioct_probe/README.md) reaches up to its
 # radius nearer a sloped retina than its centre; within that radius the retina can rise by the
@@ -62,9 +73,11 @@ def spacing_value(name: str) -> float:
     return SPACINGS[name]
 
 
-def pattern(name: str, spacing: float, onh_xy) -> Pattern:
-    """The T1 or T2 pattern at ``spacing`` [m] (0 < spacing <= 2 mm, T2's smallest grid);
-    onh_xy: (2,) ONH centre [m] (for T2's patch)."""
+def pattern(name: str, spacing: float, onh_xy, rng: np.random.Generator | None = None,
+            waypoints=None) -> Pattern:
+    """The named pattern at ``spacing`` [m] (0 < spacing <= 2 mm, the smallest grid); onh_xy:
+    (2,) ONH centre [m] (T2's and T3's patch, T3's ring); rng: R1's strokes; waypoints:
+    (K >= 2, 2) [m], the csv path."""
     if name not in TRAJECTORIES:
         raise UnknownNameError(f"unknown trajectory {name!r}; expected one of {TRAJECTORIES}")
     if not (np.isfinite(spacing) and 0 < spacing <= 2e-3):
@@ -72,11 +85,27 @@ def pattern(name: str, spacing: float, onh_xy) -> Pattern:
     onh = np.asarray(onh_xy, dtype=float)
     if onh.shape != (2,) or not np.isfinite(onh).all():
         raise ConfigurationError(f"onh_xy: expected a finite (2,) position [m], got {onh_xy!r}")
+    return _join(name, spacing, _parts(name, spacing, onh, rng, waypoints))
+
+
+def _parts(name: str, spacing: float, onh: np.ndarray, rng, waypoints) -> list:
+    """The pattern's parts: lists of (n, 2) lines."""
     if name == "T1":
-        parts = [_grid(np.zeros(2), 10e-3, spacing)]
-    else:
-        parts = [_grid(np.zeros(2), 5e-3, spacing), _grid(onh, 2e-3, spacing), _spiral(spacing)]
-    return _join(name, spacing, parts)
+        return [_grid(np.zeros(2), 10e-3, spacing)]
+    if name == "T2":
+        return [_grid(np.zeros(2), 5e-3, spacing), _grid(onh, PATCH, spacing), _spiral(spacing)]
+    if name == "T3":
+        return [_grid(np.zeros(2), PATCH, spacing), _grid(onh, PATCH, spacing),
+                _ring(float(np.linalg.norm(onh)), np.arctan2(onh[1], onh[0]), spacing)]
+    if name == "R1":
+        if not isinstance(rng, np.random.Generator):
+            raise ConfigurationError(f"R1: expected a numpy.random.Generator for its strokes, "
+                                     f"got {rng!r}")
+        drawn = _disc_points(rng, R1_STROKES, R1_RADIUS)
+        half = R1_STROKES // 2
+        return [[_polyline(np.vstack([np.zeros((1, 2)), drawn[:half], onh[None], drawn[half:]]),
+                           spacing)]]
+    return [[_polyline(_waypoints(waypoints), spacing)]]
 
 
 def subsample_mask(dense: Pattern, spacing: float) -> tuple[np.ndarray, int]:
@@ -125,6 +154,39 @@ def _spiral(spacing: float):
     s = np.concatenate([[0.0], np.cumsum(0.5 * (ds[1:] + ds[:-1]) * np.diff(theta))])
     t = np.interp(np.arange(0.0, s[-1] + 1e-12, spacing), s, theta)
     return [np.column_stack([b * t * np.cos(t), b * t * np.sin(t)])]
+
+
+def _ring(radius: float, start: float, spacing: float):
+    """A circle of ``radius`` [m] about the fovea from the angle ``start`` [rad], sampled every
+    ``spacing`` of arc."""
+    if not radius > 0:
+        raise ConfigurationError(f"T3: expected the ONH away from the fovea, got it at {radius}")
+    n = max(int(np.ceil(2 * np.pi * radius / spacing)), 3)
+    t = start + np.arange(n) * (2 * np.pi / n)
+    return [radius * np.column_stack([np.cos(t), np.sin(t)])]
+
+
+def _disc_points(rng: np.random.Generator, n: int, radius: float) -> np.ndarray:
+    """(n, 2) points uniform in the disc of ``radius`` [m] about the fovea."""
+    r, t = radius * np.sqrt(rng.random(n)), 2 * np.pi * rng.random(n)
+    return np.column_stack([r * np.cos(t), r * np.sin(t)])
+
+
+def _polyline(waypoints: np.ndarray, spacing: float) -> np.ndarray:
+    """Samples every ``spacing`` [m] of arc along the polyline through (K, 2) waypoints."""
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(waypoints, axis=0), axis=1))])
+    at = np.arange(0.0, s[-1] + 1e-12, spacing)
+    return np.column_stack([np.interp(at, s, waypoints[:, k]) for k in range(2)])
+
+
+def _waypoints(waypoints) -> np.ndarray:
+    w = np.asarray(waypoints if waypoints is not None else np.zeros((0, 2)), dtype=float)
+    if w.ndim != 2 or w.shape[1] != 2 or len(w) < 2 or not np.isfinite(w).all():
+        raise ConfigurationError(f"csv: expected (K >= 2, 2) finite waypoints [m], got shape "
+                                 f"{w.shape}")
+    if not np.linalg.norm(np.diff(w, axis=0), axis=1).sum() > 0:
+        raise ConfigurationError("csv: expected waypoints that span a path, got one point")
+    return w
 
 
 def _join(name: str, spacing: float, parts) -> Pattern:

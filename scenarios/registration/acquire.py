@@ -15,17 +15,17 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from octreg import cscan_surface, iioct_points, mscan_distances, to_zup
-from sim.oct import SURFACE_THRESHOLD, CScan, render_cscan, scanner_for_eye
-from sim.scan import IioctScan, scan
 from sim.eye_body import EyeMotion
 from sim.eye_model import eye_truth
+from sim.oct import SURFACE_THRESHOLD, CScan, render_cscan, scanner_for_eye
+from sim.scan import IioctScan, scan
 from sim.scene import Scene, build_eye_scene, build_scene, world_truth
 from sim.trajectories import SPACINGS, pattern, subsample, subsample_mask
 
 from ..seeds import streams
 from .specs import RegistrationSpecs
 
-STREAMS = ("iioct", "oct", "annotate_iioct", "annotate_oct", "robot", "physio")
+STREAMS = ("iioct", "oct", "annotate_iioct", "annotate_oct", "robot", "physio", "trajectory")
 
 @dataclass(frozen=True)
 class IioctCloud:
@@ -97,7 +97,8 @@ class Acquirer:
                 full.select(subsample_mask(dense, t.spacing)[0])
             seconds = subsample(dense, t.spacing).acquisition_time(t.speed)
         else:
-            p = pattern(t.name, t.spacing, onh)
+            p = pattern(t.name, t.spacing, onh, rng=streams(specs.seed, STREAMS)["trajectory"],
+                        waypoints=t.waypoints)
             chosen, seconds = self._scan(specs, p), p.acquisition_time(t.speed)
         return _cloud(chosen), seconds
 
@@ -110,7 +111,7 @@ class Acquirer:
     def _scan(self, specs: RegistrationSpecs, p) -> IioctScan:
         t = specs.trajectory
         key = (specs.scene, specs.motion, specs.iioct, t.standoff, t.safety_margin, p.name,
-               p.spacing, specs.seed)
+               p.spacing, p.xy.tobytes(), specs.seed)
         if key not in self._scans:
             scene, rngs = self.scene(specs), streams(specs.seed, STREAMS)
             drawn = draw_robot_error(specs.motion.error, scene.rig, rngs["robot"])

@@ -15,6 +15,7 @@ from sim.trajectories import SAFETY_MARGIN
 
 from ..strict import Name, Seed, Strict, count
 from .methods import load_method, valid_names
+from .paths import read_waypoints
 
 Positive = Annotated[float, Field(gt=0.0)]
 SemiAxis = Annotated[float, Field(ge=5.0, le=20.0)]     # [mm] of a retina, human to porcine
@@ -31,6 +32,23 @@ METHOD_PATTERN = r"[A-Za-z_][\w.]*(:[A-Za-z_][\w.]*)?"
 # seed 000's pipeline, an entry point of the group eyesim.methods, or package.module:function
 MethodName = Annotated[Literal["icp", "cpd"] | Annotated[str, Field(max_length=200)],
                        AfterValidator(_loadable)]
+
+
+DESIGNS = ("T1", "T2", "T3", "R1")
+
+
+def _design(name: str) -> str:
+    if name not in DESIGNS:
+        if not name.endswith(".csv"):
+            raise ValueError(f"expected one of {', '.join(DESIGNS)} or a path to a .csv file "
+                             f"of waypoints, got {name!r}")
+        read_waypoints(name)           # ValueError saying what is wrong with the file
+    return name
+
+
+# seed 000's T1, T2, the shorter designs, or a CSV file of waypoints (sim.trajectories)
+Design = Annotated[Literal["T1", "T2", "T3", "R1"] | Annotated[str, Field(max_length=4096)],
+                   AfterValidator(_design)]
 
 
 class EyeSection(Strict):
@@ -95,7 +113,12 @@ class RobotSection(Strict):
 
 
 class TrajectorySection(Strict):
-    name: Literal["T1", "T2"]
+    """name: seed 000's T1, T2, or the shorter designs (sim.trajectories): T3 (fovea and ONH
+    patches with a ring), R1 (random strokes, drawn from the seed), or a CSV file's path
+    ("*.csv": x_mm, y_mm waypoints in the eye frame, ``paths.read_waypoints``). Only T1 and T2
+    can be subsampled from the dense scan."""
+
+    name: Design
     spacing: Literal["S1", "S2", "S3"]
     source: Literal["subsampled", "acquired"] = "subsampled"
     speed_mm_s: float | None = Field(None, gt=0.0, le=100.0)   # None: spacing x rate
@@ -104,6 +127,13 @@ class TrajectorySection(Strict):
     # + robot repeatability, 0.615 mm (sources at sim.trajectories.SAFETY_MARGIN)
     safety_margin_mm: float = Field(round(SAFETY_MARGIN / 1e-3, 9), ge=0.0, le=10.0)
     standoff_mm: float = Field(3.0, gt=0.0)
+
+    @model_validator(mode="after")
+    def _source(self):
+        if self.name not in ("T1", "T2") and self.source == "subsampled":
+            raise ValueError(f"source: the dense S1 scan holds only T1 and T2; expected source "
+                             f"= 'acquired' for {self.name!r}")
+        return self
 
     @field_validator("standoff_mm")
     @classmethod

@@ -25,6 +25,7 @@ from sim.trajectories import SPACINGS
 from ..errors import ConfigurationError
 from ..seeds import streams
 from .methods import BUILTIN, MethodSpec, method_spec
+from .paths import read_waypoints
 from .schema import CpdSection, IcpSection, PipelineSection, Scenario
 from .worlds import world_value
 
@@ -47,9 +48,10 @@ class SceneSpec:
 
 @dataclass(frozen=True)
 class TrajectorySpec:
-    """The iiOCT path: pattern name (T1/T2), spacing [m] (and its name S1-S3), whether the run
-    subsamples the dense S1 scan or acquires its own, tip speed [m/s], standoff [m] from the
-    actual retina along the beam, and the smallest standoff allowed, safety_margin [m]."""
+    """The iiOCT path: pattern name (``sim.trajectories``), spacing [m] (and its name S1-S3),
+    whether the run subsamples the dense S1 scan or acquires its own, tip speed [m/s], standoff
+    [m] from the actual retina along the beam, the smallest standoff allowed, safety_margin
+    [m], and a csv path's waypoints ((x, y) [m] pairs in the eye frame; None otherwise)."""
 
     name: str
     spacing_name: str
@@ -58,6 +60,7 @@ class TrajectorySpec:
     speed: float
     standoff: float
     safety_margin: float
+    waypoints: tuple[tuple[float, float], ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -199,18 +202,25 @@ def resolve(scn: Scenario) -> RegistrationSpecs:
         iioct=_iioct(scn, eye),
         oct=_oct(scn, None if diagnosis == eye else diagnosis),
         annotator=_annotator(scn),
-        pipeline=pipeline_config(scn.pipeline),
+        pipeline=pipeline_config(scn.pipeline, scn.trajectory.name),
         evaluation=EvaluationSpec(scn.evaluation.reference),
         method=method_spec(scn.pipeline.method, scn.pipeline.params, scn.pipeline.timeout_s))
 
 
-def pipeline_config(pipeline: PipelineSection) -> RegistrationConfig:
+# paths that cover no area about the fovea: the pipeline's own CD (against the run's cloud)
+# is taken uncropped; the reported CD is against the evaluation reference, cropped as ever
+LINE_PATHS = ("R1",)          # and every csv path
+
+
+def pipeline_config(pipeline: PipelineSection, trajectory: str = "T1") -> RegistrationConfig:
     """The octreg configuration of a scenario's [pipeline] section, SI."""
     builtin = pipeline.method if pipeline.method in BUILTIN else "icp"   # a plugin: unused
     return RegistrationConfig(curvature_correction=pipeline.curvature_correction,
                               curvature_model=pipeline.curvature_model,
                               method=builtin, icp=_icp(pipeline.icp),
-                              cpd=_cpd(pipeline.cpd), chamfer_crop="auto")
+                              cpd=_cpd(pipeline.cpd),
+                              chamfer_crop=None if trajectory in LINE_PATHS
+                              or trajectory.endswith(".csv") else "auto")
 
 
 def _motion(scn: Scenario) -> MotionSpec:
@@ -350,8 +360,11 @@ def _trajectory(scn: Scenario) -> TrajectorySpec:
     spacing = SPACINGS[t.spacing]
     # seed 000: one A-scan per spacing at the iiOCT rate unless a speed is given
     speed = t.speed_mm_s * MM if t.speed_mm_s else spacing * t.rate_hz
-    return TrajectorySpec(t.name, t.spacing, spacing, t.source, speed, t.standoff_mm * MM,
-                          t.safety_margin_mm * MM)
+    csv = t.name.endswith(".csv")
+    return TrajectorySpec("csv" if csv else t.name, t.spacing, spacing, t.source, speed,
+                          t.standoff_mm * MM, t.safety_margin_mm * MM,
+                          read_waypoints(t.name) if csv else None)
+
 
 
 def _iioct(scn: Scenario, eye: EyeSpec) -> IioctSpec:

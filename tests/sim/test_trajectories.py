@@ -61,7 +61,7 @@ def test_subsample_keeps_every_kth_row_and_sample():
 
 def test_unknown_names():
     with pytest.raises(UnknownNameError, match="T1"):
-        pattern("T3", 50e-6, ONH)
+        pattern("T9", 50e-6, ONH)
     with pytest.raises(UnknownNameError, match="S1"):
         spacing_value("S4")
 
