@@ -33,6 +33,7 @@ console = Console()
 err_console = Console(stderr=True)
 
 EYES = ("model_eye", "porcine")
+DESIGNS = ("T1:S1", "T1:S3", "T2:S3", "T3:S1", "T3:S2", "T3:S3", "R1:S2", "R1:S3")
 
 # the batch engine's options, shared by sweep, study and ablation
 WORKERS = typer.Option(None, min=1, help="Workers: local processes (pool) or Ray actors; "
@@ -334,6 +335,37 @@ def leaderboard(methods: str = typer.Option(
                                                            overwrite=overwrite, resume=resume,
                                                            backend=engine))
     _summary(rows, write_leaderboard_report(out, rows))
+
+
+@app.command()
+def trajectories(scenario: Path = typer.Option(
+                     Path("scenarios/files/registration/model_eye_T1_S1.toml"),
+                     help="The scenario whose eye, rig and world every design runs in."),
+                 designs: str = typer.Option(",".join(DESIGNS), help="NAME:SPACING items, "
+                                             "comma-separated: T1, T2, T3, R1 or a CSV path, "
+                                             "at S1, S2 or S3."),
+                 seeds: str = typer.Option("3", help="N (seeds 0..N-1) or a list 0,1,2."),
+                 set_: list[str] = typer.Option([], "--set", help="KEY=VALUE for every run "
+                                                                 "(repeatable)."),
+                 out: Path = typer.Option(Path("runs/trajectories"), help="Output folder."),
+                 workers: int = WORKERS, backend: str = BACKEND, address: str = ADDRESS,
+                 resume: bool = RESUME,
+                 overwrite: bool = typer.Option(False, help="Replace the results of run "
+                                                            "folders that already hold some.")):
+    """Acquisition time against true TRE for the scan designs, over seeds: designs.csv,
+    designs.md and designs.png."""
+    from .registration.designs import parse_designs, plan_designs, run_designs
+    from .registration.designs import write_designs_report
+    from .registration.sweep import parse_seeds
+
+    runs = plan_designs(_scenario(scenario, None, set_), parse_designs(designs),
+                        parse_seeds(seeds))
+    engine = _backend(backend, workers, address)
+    rows = _with_progress("trajectories", len(runs),
+                          lambda progress: run_designs(runs, out, progress=progress,
+                                                       overwrite=overwrite, resume=resume,
+                                                       backend=engine))
+    _summary(rows, write_designs_report(out, rows))
 
 
 @app.command()
