@@ -2,9 +2,9 @@
 T1 and T2, the shorter T3 and R1, any CSV path) at their spacings, over seeds, on one eye:
 designs.csv, designs.md (mean ± 95 % CI per design) and designs.png (the trade-off).
 
-Every design is acquired along its own path (``trajectory.source = "acquired"``, for T1 and
-T2 too, so each is judged on what its own scan saw); the runs of one seed share the scene,
-the OCT volume and the dense reference scan.
+T1 and T2 keep the scenario's source (by default subsampled from the dense S1 scan, as seed
+000 does); the other designs are acquired along their own paths. The runs of one seed share
+the scene, the OCT volume and the dense reference scan.
 """
 
 from __future__ import annotations
@@ -49,8 +49,9 @@ def plan_designs(scn, designs: list[tuple[str, str]], seeds: list[int]) -> list[
     runs = []
     for s in seeds:
         for name, spacing in designs:
+            source = scn.trajectory.source if name in ("T1", "T2") else "acquired"
             one = with_values(scn, {"trajectory.name": name, "trajectory.spacing": spacing,
-                                    "trajectory.source": "acquired", "seed": s})
+                                    "trajectory.source": source, "seed": s})
             design = f"{Path(name).stem if name.endswith('.csv') else name} {spacing}"
             labels = {"run": f"{re.sub(r'[^A-Za-z0-9]+', '_', design)}_seed{s}",
                       "design": design, "trajectory": name, "spacing": spacing, "seed": s}
@@ -91,8 +92,10 @@ def write_designs_report(folder: Path, rows: list[dict]) -> Path:
         lines.append(f"| {design} | {len(rs)} | " + " | ".join(
             _cell([r.get(f) for r in rs]) for f in FIGURES) + " |")
     text = ["# Trajectory designs: acquisition time against true TRE", "",
-            "Mean ± 95 % CI over seeds; µm unless marked. Each design acquired along its own "
-            "path at spacing x 40 Hz.", "", *lines, "", "![designs](designs.png)", ""]
+            "Mean ± 95 % CI over seeds; µm unless marked. T1 and T2 as the scenario takes "
+            "them (subsampled from the dense scan by default), the others acquired along "
+            "their own paths, at spacing x the iiOCT rate.", "", *lines, "",
+            "![designs](designs.png)", ""]
     designs_png(by, folder / "designs.png")
     return write_text(folder / "designs.md", "\n".join(text))
 
