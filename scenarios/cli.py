@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -447,6 +449,33 @@ class _EtaColumn(ProgressColumn):
 def _summary(rows: list[dict], report: Path) -> None:
     failed = sum(r["status"] != "ok" for r in rows)
     console.print(f"{len(rows)} runs, {failed} not ok; report: {report}")
+
+
+@app.command()
+def view(folder: Path = typer.Argument(..., help="A run folder holding recording.rrd, or an "
+                                                 ".rrd file."),
+         web: bool = typer.Option(False, help="Serve the web viewer on a local port instead "
+                                              "of opening the native one."),
+         port: int = typer.Option(9090, min=1, max=65535, help="The web viewer's port.")):
+    """Open a run's Rerun recording (written with --rerun save) in the Rerun viewer."""
+    command = viewer_command(folder, web, port)
+    raise typer.Exit(subprocess.run(command).returncode)
+
+
+def viewer_command(folder: Path, web: bool, port: int) -> list[str]:
+    """The rerun command line that shows ``folder``'s recording; BadParameter if there is
+    none (a run writes one with --rerun save)."""
+    rrd = folder if folder.suffix == ".rrd" else folder / "recording.rrd"
+    if not rrd.is_file():
+        raise typer.BadParameter(f"expected a run folder holding recording.rrd or an .rrd file, "
+                                 f"got {folder} (no {rrd}); run with --rerun save to write "
+                                 f"one", param_hint="FOLDER")
+    rerun = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
+    if rerun is None:
+        raise typer.BadParameter("the rerun viewer is not installed: pip install rerun-sdk "
+                                 "puts `rerun` beside python", param_hint="FOLDER")
+    web_args = ["--web-viewer", "--web-viewer-port", str(port)] if web else []
+    return [rerun, str(rrd), *web_args]
 
 
 @app.command()

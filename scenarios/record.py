@@ -14,6 +14,8 @@ import numpy as np
 
 from .errors import ConfigurationError, ScenarioError
 
+SIM_TIME = "sim_time"        # the timeline of robot time [s]
+
 
 class NullRecorder:
     """A recorder that records nothing."""
@@ -26,6 +28,11 @@ class NullRecorder:
     def scalar(self, path: str, value: float, step: int = 0) -> None: ...
     def image(self, path: str, image) -> None: ...
     def text(self, path: str, markdown: str) -> None: ...
+    def transforms(self, path: str, times, T) -> None: ...
+    def series(self, path: str, times, values) -> None: ...
+    def moving_points(self, path: str, times, points, color=None, radius=20e-6) -> None: ...
+    def moving_arrows(self, path: str, times, origins, vectors, color=None) -> None: ...
+    def frames(self, path: str, times, images) -> None: ...
     def close(self) -> None: ...
     def discard(self) -> None: ...
 
@@ -77,6 +84,37 @@ class RerunRecorder(NullRecorder):
         self.rec.log(path, self._rr.TextDocument(markdown, media_type="text/markdown"),
                      static=True)
 
+    # over time: one row per sample on the SIM_TIME timeline (seconds of robot time)
+    def transforms(self, path, times, T):
+        T = np.asarray(T, dtype=float)
+        self._columns(path, times, self._rr.Transform3D.columns(
+            translation=T[:, :3, 3], mat3x3=T[:, :3, :3]))
+
+    def series(self, path, times, values):
+        self._columns(path, times, self._rr.Scalars.columns(
+            scalars=np.asarray(values, dtype=float)))
+
+    def moving_points(self, path, times, points, color=None, radius=20e-6):
+        n = len(times)
+        self._columns(path, times, self._rr.Points3D.columns(
+            positions=np.asarray(points, np.float32), radii=np.full(n, radius, np.float32),
+            colors=None if color is None else np.tile(np.asarray(color, np.uint8), (n, 1))))
+
+    def moving_arrows(self, path, times, origins, vectors, color=None):
+        for t, o, v in zip(times, np.asarray(origins), np.asarray(vectors)):
+            self.rec.set_time(SIM_TIME, duration=float(t))
+            self.rec.log(path, self._rr.Arrows3D(origins=[o], vectors=[v], radii=4e-6,
+                                                 colors=None if color is None else [color]))
+
+    def frames(self, path, times, images):
+        for t, image in zip(times, images):
+            self.rec.set_time(SIM_TIME, duration=float(t))
+            self.rec.log(path, self._rr.Image(np.asarray(image)))
+
+    def _columns(self, path, times, columns):
+        self.rec.send_columns(path, indexes=[self._rr.TimeColumn(
+            SIM_TIME, duration=np.asarray(times, dtype=float))], columns=columns)
+
     @property
     def _partial(self) -> Path:
         """Where a recording is written until its run has finished."""
@@ -117,13 +155,16 @@ def distance_colors(values, vmax: float | None = None) -> np.ndarray:
 
 
 def blueprint():
-    """3-D scene beside the B-scan, metrics and the run summary below."""
+    """3-D scene beside the M-scan, the B-scan, the robot's scalars over time, the metrics and
+    the run summary."""
     import rerun.blueprint as rrb
 
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Spatial3DView(name="scene", origin="/"),
-            rrb.Vertical(rrb.Spatial2DView(name="B-scan", origin="/oct/bscan"),
+            rrb.Vertical(rrb.Spatial2DView(name="M-scan", origin="/iioct/mscan"),
+                         rrb.Spatial2DView(name="B-scan", origin="/oct/bscan"),
+                         rrb.TimeSeriesView(name="robot", origin="/timeline"),
                          rrb.TimeSeriesView(name="metrics", origin="/metrics"),
                          rrb.TextDocumentView(name="summary", origin="/summary")),
             column_shares=[3, 2]),

@@ -1,24 +1,22 @@
-"""What a registration run logs to its recorder (``scenarios.record``): the retina mesh, the
-tip path, the clouds at every stage, fiducials, the distance colouring, a B-scan, figures."""
+"""What a registration run logs to its recorder (``scenarios.record``): the scene over time
+(``motion_log``), the tip path, the clouds at every stage, fiducials, the distance colouring,
+a B-scan, figures."""
 
 from __future__ import annotations
 
-import numpy as np
-
-from sim.eye_model import retina_mesh
 
 from .evaluation import true_fiducials
+from .motion_log import record_motion
 
 
-def record_run(rec, scene, name: str, oct_cloud, target, reference, out) -> None:
-    """Scene, tip path, clouds per stage, fiducials, distance colouring, a B-scan, figures."""
+def record_run(rec, scene, name: str, oct_cloud, target, reference, out, recording) -> None:
+    """Scene over time, tip path, clouds per stage, fiducials, distance colouring, a B-scan,
+    figures; ``recording``: the RecordingSpec."""
     if not rec.enabled:
         return
     res, distances, fig = out.result, out.distances, out.figures
-    mesh = retina_mesh(scene.eye)
-    T = scene.T_world_eye
-    rec.mesh("/eye/retina", np.asarray(mesh.vertices) @ T[:3, :3].T + T[:3, 3], mesh.faces)
-    rec.path("/robot/tip_path", target.scan.motion.positions)
+    record_motion(rec, scene, target, recording)
+    rec.path("/world/tip_path", target.scan.motion.positions)
     rec.points("/clouds/iioct", target.points, color=(80, 200, 255))
     if reference is not target:
         rec.points("/clouds/iioct_reference", reference.points, color=(150, 150, 255),

@@ -113,7 +113,8 @@ def run(scn: Scenario, acquirer: Acquirer | None = None, recorder=None) -> RunOu
     figures |= evaluation
     out = RunOutput(figures, distances, in_crop, res, target.points, reference.points,
                     target.landmarks.fovea[:2].copy())
-    record_run(recorder, scene, scn.name, oct_cloud, target_cloud, reference, out)
+    record_run(recorder, scene, scn.name, oct_cloud, target_cloud, reference, out,
+               specs.recording)
     return out
 
 

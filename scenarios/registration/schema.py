@@ -270,6 +270,15 @@ class EvaluationSection(Strict):
     reference: Literal["dense_grid", "trajectory"] = "dense_grid"
 
 
+class RecordingSection(Strict):
+    """What a Rerun recording (``--rerun save|spawn``) shows of the scan over time: at most
+    ``max_samples`` samples of the robot's motion (evenly spread; the data are never
+    decimated), and the M-scan in ``mscan_frames`` steps."""
+
+    max_samples: count(2, 10_000_000) = 50_000
+    mscan_frames: count(1, 100_000) = 100
+
+
 class Scenario(Strict):
     """One registration run (seed 000)."""
 
@@ -286,3 +295,4 @@ class Scenario(Strict):
     annotation: AnnotationSection = AnnotationSection()
     pipeline: PipelineSection = PipelineSection()
     evaluation: EvaluationSection = EvaluationSection()
+    recording: RecordingSection = RecordingSection()

@@ -172,6 +172,15 @@ class EvaluationSpec:
 
 
 @dataclass(frozen=True)
+class RecordingSpec:
+    """The recording's view of the scan: at most max_samples samples, mscan_frames M-scan
+    steps."""
+
+    max_samples: int
+    mscan_frames: int
+
+
+@dataclass(frozen=True)
 class RegistrationSpecs:
     """Everything one registration run is made of, SI."""
 
@@ -186,6 +195,7 @@ class RegistrationSpecs:
     pipeline: RegistrationConfig
     evaluation: EvaluationSpec
     method: MethodSpec
+    recording: RecordingSpec
 
 
 def resolve(scn: Scenario) -> RegistrationSpecs:
@@ -204,7 +214,8 @@ def resolve(scn: Scenario) -> RegistrationSpecs:
         annotator=_annotator(scn),
         pipeline=pipeline_config(scn.pipeline, scn.trajectory.name),
         evaluation=EvaluationSpec(scn.evaluation.reference),
-        method=method_spec(scn.pipeline.method, scn.pipeline.params, scn.pipeline.timeout_s))
+        method=method_spec(scn.pipeline.method, scn.pipeline.params, scn.pipeline.timeout_s),
+        recording=RecordingSpec(scn.recording.max_samples, scn.recording.mscan_frames))
 
 
 # paths that cover no area about the fovea: the pipeline's own CD (against the run's cloud)

@@ -235,7 +235,7 @@ def test_rerun_spawn_streams_to_a_listening_viewer(tmp_path):
         _stop_sink(server)
     out = subprocess.run([rerun, "rrd", "print", str(sink)], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-2000:]
-    for entity in ("/eye/retina", "/clouds/iioct", "/clouds/oct_registered", "/oct/bscan",
+    for entity in ("/world/eye/eye/retina", "/clouds/iioct", "/clouds/oct_registered", "/oct/bscan",
                    "/metrics/cd_um"):
         assert f" {entity} " in out.stdout, entity
 
