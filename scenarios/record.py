@@ -33,6 +33,7 @@ class NullRecorder:
     def moving_points(self, path: str, times, points, color=None, radius=20e-6) -> None: ...
     def moving_arrows(self, path: str, times, origins, vectors, color=None) -> None: ...
     def frames(self, path: str, times, images) -> None: ...
+    def indexed(self, path: str, timeline: str, index: int, kind: str, **fields) -> None: ...
     def close(self) -> None: ...
     def discard(self) -> None: ...
 
@@ -110,6 +111,23 @@ class RerunRecorder(NullRecorder):
         for t, image in zip(times, images):
             self.rec.set_time(SIM_TIME, duration=float(t))
             self.rec.log(path, self._rr.Image(np.asarray(image)))
+
+    def indexed(self, path, timeline, index, kind, **fields):
+        """One ``kind`` ("image", "points3d", "points2d") at ``index`` of a sequence
+        ``timeline`` (a B-scan of the volume, a registration step)."""
+        self.rec.set_time(timeline, sequence=int(index))
+        if kind == "image":
+            self.rec.log(path, self._rr.Image(np.asarray(fields["image"])))
+        elif kind == "points2d":
+            self.rec.log(path, self._rr.Points2D(np.asarray(fields["points"], np.float32),
+                                                 colors=fields.get("color"), radii=1.0))
+        else:
+            values = fields.get("values")
+            colors = distance_colors(values, fields.get("vmax")) if values is not None \
+                else fields.get("color")
+            self.rec.log(path, self._rr.Points3D(np.asarray(fields["points"], np.float32),
+                                                 colors=colors, labels=fields.get("labels"),
+                                                 radii=fields.get("radius", 15e-6)))
 
     def _columns(self, path, times, columns):
         self.rec.send_columns(path, indexes=[self._rr.TimeColumn(

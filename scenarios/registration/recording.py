@@ -1,12 +1,12 @@
 """What a registration run logs to its recorder (``scenarios.record``): the scene over time
-(``motion_log``), the tip path, the clouds at every stage, fiducials, the distance colouring,
-a B-scan, figures."""
+(``motion_log``), the B-scans and the registration step by step (``stages_log``), the tip
+path, the clouds at every stage, fiducials, the distance colouring, figures."""
 
 from __future__ import annotations
 
-
 from .evaluation import true_fiducials
 from .motion_log import record_motion
+from .stages_log import record_bscans, record_stages
 
 
 def record_run(rec, scene, name: str, oct_cloud, target, reference, out, recording) -> None:
@@ -29,9 +29,12 @@ def record_run(rec, scene, name: str, oct_cloud, target, reference, out, recordi
                radius=60e-6)
     volume = oct_cloud.cscan.volume
     rec.image("/oct/bscan", volume[:, :, volume.shape[2] // 2].T)
+    record_bscans(rec, oct_cloud, recording.bscan_every)
+    record_stages(rec, res, target.points, out.target_landmarks)
     for key in ("cd_um", "mfme_um", "radius_oct_after_cc_mm"):
         rec.scalar(f"/metrics/{key}", fig[key])
     cc = res.config.curvature_correction
     rec.text("/summary", f"# {name}\nCC: {cc}; "
                          f"CD {fig['cd_um']:.1f} µm; MFME {fig['mfme_um']:.1f} µm "
                          f"(against the {fig['evaluation_reference']} reference)")
+

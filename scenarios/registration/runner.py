@@ -63,7 +63,8 @@ class RunOutput:
     point to the nearest iiOCT reference point, in the source's order (paired across CC
     off/on); in_crop: (N,) those inside the Chamfer crop (Fig. 7); target_points,
     reference_points: the run's iiOCT cloud and the evaluation reference (M, 3) [m];
-    crop_axis: (2,) x, y of the crop's axis [m] (the annotated iiOCT fovea)."""
+    crop_axis: (2,) x, y of the crop's axis [m] (the annotated iiOCT fovea); target_landmarks:
+    the iiOCT cloud's landmarks the registration aligned to."""
 
     figures: dict
     distances: np.ndarray
@@ -72,6 +73,7 @@ class RunOutput:
     target_points: np.ndarray
     reference_points: np.ndarray
     crop_axis: np.ndarray
+    target_landmarks: object = None
 
 
 def run(scn: Scenario, acquirer: Acquirer | None = None, recorder=None) -> RunOutput:
@@ -112,7 +114,7 @@ def run(scn: Scenario, acquirer: Acquirer | None = None, recorder=None) -> RunOu
     figures["timings_s"]["evaluation"] = time.perf_counter() - t0
     figures |= evaluation
     out = RunOutput(figures, distances, in_crop, res, target.points, reference.points,
-                    target.landmarks.fovea[:2].copy())
+                    target.landmarks.fovea[:2].copy(), target.landmarks)
     record_run(recorder, scene, scn.name, oct_cloud, target_cloud, reference, out,
                specs.recording)
     return out

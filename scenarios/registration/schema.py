@@ -273,10 +273,11 @@ class EvaluationSection(Strict):
 class RecordingSection(Strict):
     """What a Rerun recording (``--rerun save|spawn``) shows of the scan over time: at most
     ``max_samples`` samples of the robot's motion (evenly spread; the data are never
-    decimated), and the M-scan in ``mscan_frames`` steps."""
+    decimated), the M-scan in ``mscan_frames`` steps, every ``bscan_every``-th B-scan."""
 
     max_samples: count(2, 10_000_000) = 50_000
     mscan_frames: count(1, 100_000) = 100
+    bscan_every: count(1, 4096) = 2           # every k-th B-scan of the C-scan
 
 
 class Scenario(Strict):

@@ -174,10 +174,11 @@ class EvaluationSpec:
 @dataclass(frozen=True)
 class RecordingSpec:
     """The recording's view of the scan: at most max_samples samples, mscan_frames M-scan
-    steps."""
+    steps, every bscan_every-th B-scan."""
 
     max_samples: int
     mscan_frames: int
+    bscan_every: int
 
 
 @dataclass(frozen=True)
@@ -215,7 +216,8 @@ def resolve(scn: Scenario) -> RegistrationSpecs:
         pipeline=pipeline_config(scn.pipeline, scn.trajectory.name),
         evaluation=EvaluationSpec(scn.evaluation.reference),
         method=method_spec(scn.pipeline.method, scn.pipeline.params, scn.pipeline.timeout_s),
-        recording=RecordingSpec(scn.recording.max_samples, scn.recording.mscan_frames))
+        recording=RecordingSpec(scn.recording.max_samples, scn.recording.mscan_frames,
+                                scn.recording.bscan_every))
 
 
 # paths that cover no area about the fovea: the pipeline's own CD (against the run's cloud)

@@ -35,7 +35,7 @@ class Calls(NullRecorder):
 
     def __getattribute__(self, name):
         if name in ("mesh", "points", "path", "scalar", "image", "text", "transforms",
-                    "series", "moving_points", "moving_arrows", "frames"):
+                    "series", "moving_points", "moving_arrows", "frames", "indexed"):
             return lambda path, *a, **k: self.calls.setdefault(name, {}).setdefault(
                 path, []).append((a, k))
         return object.__getattribute__(self, name)
@@ -88,6 +88,21 @@ def test_robot_meshes_beams_and_scalars_are_logged(recorded):
     np.testing.assert_allclose(origins + vectors, out.target_points, atol=1e-12)
     assert {"/timeline/tracking_error_um", "/timeline/eye_rotation_deg",
             "/timeline/rcm_deviation_um"} <= set(calls["series"])
+
+
+def test_the_bscans_and_the_registration_steps_are_on_index_timelines(recorded):
+    out, calls, _ = recorded
+    bscans = calls["indexed"]["/oct/bscans"]
+    assert [a[:3] for a, _ in bscans] == [("bscan", w, "image") for w in range(0, 64, 2)]
+    assert len(calls["indexed"]["/oct/bscans/surface"]) == len(bscans)
+    steps = calls["indexed"]["/registration/oct"]
+    assert [a[1] for a, _ in steps] == [0, 1, 2, 3]
+    np.testing.assert_array_equal(steps[-1][1]["points"], out.result.registered)
+    assert all(k["values"].shape == (len(out.result.registered),) for _, k in steps)
+    # the distances shrink as the registration proceeds
+    assert np.median(steps[-1][1]["values"]) < np.median(steps[0][1]["values"])
+    (_, labelled), = calls["indexed"]["/registration/fiducials"]
+    assert labelled["labels"][0] == "F1"
 
 
 def test_the_mscan_grows_and_long_scans_are_decimated_for_the_view():

@@ -1,0 +1,60 @@
+"""The OCT and the registration for the recording (``scenarios.record``): the C-scan's B-scans
+on a ``bscan`` index timeline with the segmented surface over each, and the OCT cloud raw ->
+corrected -> aligned -> registered on a ``step`` timeline, coloured by its distance to the
+iiOCT cloud, with the landmarks and fiducials labelled."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from octreg import nearest_distances
+
+STAGES = ("raw", "corrected", "aligned", "registered")
+BSCAN_ROWS = 384                 # [px] the largest depth of a logged B-scan
+
+
+def record_bscans(rec, oct_cloud, every: int = 1) -> None:
+    """Every ``every``-th B-scan (slow axis W) of the C-scan volume (U, V, W), depth down, and
+    the segmented surface pixels on it."""
+    volume, pixels = oct_cloud.cscan.volume, oct_cloud.pixels
+    step = max(1, int(np.ceil(volume.shape[1] / BSCAN_ROWS)))
+    for w in range(0, volume.shape[2], every):
+        rec.indexed("/oct/bscans", "bscan", w, "image", image=volume[:, ::step, w].T)
+        on = pixels[pixels[:, 2] == w]
+        rec.indexed("/oct/bscans/surface", "bscan", w, "points2d",
+                    points=np.column_stack([on[:, 0] + 0.5, on[:, 1] / step + 0.5]),
+                    color=(255, 60, 60))
+
+
+def record_stages(rec, res, target_points: np.ndarray, target_landmarks) -> None:
+    """The pipeline's clouds step by step (``PipelineResult``), coloured by distance to the
+    iiOCT cloud on one scale, with the fovea and ONH where each step puts them."""
+    d = [nearest_distances(getattr(res, s), target_points) for s in STAGES]
+    vmax = max(float(np.percentile(d[-1], 95)), 1e-12)
+    rec.points("/registration/iioct", target_points, color=(80, 200, 255), radius=10e-6)
+    rec.indexed("/registration/iioct_landmarks", "step", 0, "points3d",
+                points=target_landmarks.as_array(), labels=["fovea", "ONH"],
+                color=(80, 200, 255), radius=80e-6)
+    for k, (stage, dist) in enumerate(zip(STAGES, d)):
+        rec.indexed("/registration/oct", "step", k, "points3d", points=getattr(res, stage),
+                    values=dist, vmax=vmax)
+        rec.indexed("/registration/oct_landmarks", "step", k, "points3d",
+                    points=_landmarks(res, stage), labels=[f"fovea ({stage})", "ONH"],
+                    color=(255, 180, 60), radius=80e-6)
+    if res.fiducials_registered is not None:
+        labels = [f"F{i + 1}" for i in range(len(res.fiducials_registered))]
+        rec.indexed("/registration/fiducials", "step", len(STAGES) - 1, "points3d",
+                    points=res.fiducials_registered, labels=labels, color=(60, 255, 120),
+                    radius=60e-6)
+
+
+def _landmarks(res, stage: str) -> np.ndarray:
+    """(2, 3) fovea and ONH of the OCT cloud at ``stage`` (moved as the cloud is)."""
+    raw = res.landmarks_registered.as_array()
+    if stage == "registered":
+        return raw
+    # the landmarks are (snapped to, or found among) cloud points, and every stage holds the
+    # same points in the same order: the registered cloud's nearest point indexes them
+    _, idx = cKDTree(res.registered).query(raw)
+    return getattr(res, stage)[idx]
