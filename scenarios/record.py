@@ -87,9 +87,12 @@ class RerunRecorder(NullRecorder):
 
     # over time: one row per sample on the SIM_TIME timeline (seconds of robot time)
     def transforms(self, path, times, T):
+        from scipy.spatial.transform import Rotation
+
         T = np.asarray(T, dtype=float)
+        quat = Rotation.from_matrix(T[:, :3, :3]).as_quat()         # xyzw, as rerun takes it
         self._columns(path, times, self._rr.Transform3D.columns(
-            translation=T[:, :3, 3], mat3x3=T[:, :3, :3]))
+            translation=T[:, :3, 3].astype(np.float32), quaternion=quat.astype(np.float32)))
 
     def series(self, path, times, values):
         self._columns(path, times, self._rr.Scalars.columns(
@@ -102,10 +105,11 @@ class RerunRecorder(NullRecorder):
             colors=None if color is None else np.tile(np.asarray(color, np.uint8), (n, 1))))
 
     def moving_arrows(self, path, times, origins, vectors, color=None):
-        for t, o, v in zip(times, np.asarray(origins), np.asarray(vectors)):
-            self.rec.set_time(SIM_TIME, duration=float(t))
-            self.rec.log(path, self._rr.Arrows3D(origins=[o], vectors=[v], radii=4e-6,
-                                                 colors=None if color is None else [color]))
+        n = len(times)
+        self._columns(path, times, self._rr.Arrows3D.columns(
+            origins=np.asarray(origins, np.float32), vectors=np.asarray(vectors, np.float32),
+            radii=np.full(n, 4e-6, np.float32),
+            colors=None if color is None else np.tile(np.asarray(color, np.uint8), (n, 1))))
 
     def frames(self, path, times, images):
         for t, image in zip(times, images):

@@ -1,7 +1,8 @@
 """The OCT and the registration for the recording (``scenarios.record``): the C-scan's B-scans
 on a ``bscan`` index timeline with the segmented surface over each, and the OCT cloud raw ->
-corrected -> aligned -> registered on a ``step`` timeline, coloured by its distance to the
-iiOCT cloud, with the landmarks and fiducials labelled."""
+corrected -> aligned -> registered on a ``step`` timeline (raw and corrected in the OCT's own
+frame, then in the iiOCT's, coloured by the distance to its cloud), with the landmarks and
+fiducials labelled."""
 
 from __future__ import annotations
 
@@ -28,9 +29,10 @@ def record_bscans(rec, oct_cloud, every: int = 1) -> None:
 
 
 def record_stages(rec, res, target_points: np.ndarray, target_landmarks) -> None:
-    """The pipeline's clouds step by step (``PipelineResult``), coloured by distance to the
-    iiOCT cloud on one scale, with the fovea and ONH where each step puts them."""
-    d = [nearest_distances(getattr(res, s), target_points) for s in STAGES]
+    """The pipeline's clouds step by step (``PipelineResult``), the aligned and registered ones
+    (in the iiOCT frame) coloured by distance to the iiOCT cloud on one scale, with the fovea
+    and ONH where each step puts them."""
+    d = [None, None] + [nearest_distances(getattr(res, s), target_points) for s in STAGES[2:]]
     vmax = max(float(np.percentile(d[-1], 95)), 1e-12)
     rec.points("/registration/iioct", target_points, color=(80, 200, 255), radius=10e-6)
     rec.indexed("/registration/iioct_landmarks", "step", 0, "points3d",
@@ -38,7 +40,7 @@ def record_stages(rec, res, target_points: np.ndarray, target_landmarks) -> None
                 color=(80, 200, 255), radius=80e-6)
     for k, (stage, dist) in enumerate(zip(STAGES, d)):
         rec.indexed("/registration/oct", "step", k, "points3d", points=getattr(res, stage),
-                    values=dist, vmax=vmax)
+                    values=dist, vmax=vmax, color=(255, 180, 60))
         rec.indexed("/registration/oct_landmarks", "step", k, "points3d",
                     points=_landmarks(res, stage), labels=[f"fovea ({stage})", "ONH"],
                     color=(255, 180, 60), radius=80e-6)

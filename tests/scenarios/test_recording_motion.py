@@ -98,9 +98,10 @@ def test_the_bscans_and_the_registration_steps_are_on_index_timelines(recorded):
     steps = calls["indexed"]["/registration/oct"]
     assert [a[1] for a, _ in steps] == [0, 1, 2, 3]
     np.testing.assert_array_equal(steps[-1][1]["points"], out.result.registered)
-    assert all(k["values"].shape == (len(out.result.registered),) for _, k in steps)
-    # the distances shrink as the registration proceeds
-    assert np.median(steps[-1][1]["values"]) < np.median(steps[0][1]["values"])
+    assert [k["values"] is None for _, k in steps] == [True, True, False, False]
+    assert all(k["values"].shape == (len(out.result.registered),) for _, k in steps[2:])
+    # the registered step's colours are the run's own distances (its reference is its cloud)
+    np.testing.assert_allclose(steps[-1][1]["values"], out.distances, rtol=0, atol=1e-15)
     (_, labelled), = calls["indexed"]["/registration/fiducials"]
     assert labelled["labels"][0] == "F1"
 
