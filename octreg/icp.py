@@ -11,9 +11,10 @@ capture starting errors of a few hundred µm.
 
 The problem is solved centred on the target centroid (the result folded back into T): far
 from the origin (km) open3d's normals and the rotation columns of eq. 6 lose their precision.
-One iteration is exactly open3d's on the centred clouds: nearest target point within the correspondence distance for
-every source point, linearised eq. 6 solved for (alpha, beta, gamma, tx, ty, tz), the update
-R_z(gamma) R_y(beta) R_x(alpha) applied on the left; the loop stops after ``max_iterations`` or
+One iteration is exactly open3d's on the centred clouds: nearest target point within the
+correspondence distance for every source point, linearised eq. 6 solved for (alpha, beta,
+gamma, tx, ty, tz), the update R_z(gamma) R_y(beta) R_x(alpha) applied on the left; the loop
+stops after ``max_iterations`` or
 when both the fitness and the inlier RMSE change by less than ``relative_fitness`` /
 ``relative_rmse`` (open3d's absolute-change test; RMSE in metres). A test checks it against
 open3d's ``registration_icp`` on the same data.
@@ -93,7 +94,8 @@ class RegistrationResult:
     one — on a bare spherical cap, a rotation about the sphere centre; status: "ok", or why
     ICP stopped early (only with on_failure="keep": T is then the last pose reached; with too
     few correspondences at T, information and singular values are 0, the condition number
-    inf and the weakest direction the first axis, every one being as weak).
+    inf and the weakest direction the first axis, every one being as weak); path: (K + 1, 4, 4)
+    T_target_source at the start and after each of the K updates (for viewers).
     """
 
     T: np.ndarray
@@ -106,6 +108,7 @@ class RegistrationResult:
     condition_number: float
     weakest_direction: np.ndarray
     status: str = "ok"
+    path: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -158,9 +161,11 @@ def icp_point_to_plane(src, tgt, T_init=None, max_distance: float = _D.max_dista
     ref = tgt.mean(axis=0)
     src, tgt, T = src - ref, tgt - ref, _translation(-ref) @ T @ _translation(ref)
     target = _prepare_target(tgt, cfg.normal_neighbours)
-    T, iterations, status = _coarse_to_fine(src, target, T, cfg)
+    path = [T]
+    T, iterations, status = _coarse_to_fine(src, target, T, cfg, path)
     res = _evaluate(src, target, T, cfg.max_distance, iterations, status)
-    return replace(res, T=_translation(ref) @ res.T @ _translation(-ref))
+    back, forth = _translation(ref), _translation(-ref)
+    return replace(res, T=back @ res.T @ forth, path=back @ np.stack(path) @ forth)
 
 
 def _translation(t: np.ndarray) -> np.ndarray:
@@ -170,8 +175,9 @@ def _translation(t: np.ndarray) -> np.ndarray:
     return D
 
 
-def _coarse_to_fine(src, target: _Target, T: np.ndarray, cfg: ICPConfig):
-    """Every stage of the schedule from T; returns (T, Gauss–Newton updates, status)."""
+def _coarse_to_fine(src, target: _Target, T: np.ndarray, cfg: ICPConfig, path: list):
+    """Every stage of the schedule from T; returns (T, Gauss–Newton updates, status); the
+    pose after every update is appended to ``path``."""
     budget = _source_budget(target.points, cfg.max_distance, cfg.max_source_points)
     total, subsets = 0, {}
     for distance, n_points, iters in _schedule(cfg.max_distance, cfg.coarse_distance,
@@ -180,7 +186,7 @@ def _coarse_to_fine(src, target: _Target, T: np.ndarray, cfg: ICPConfig):
             subsets[n_points] = _subsample(src, n_points)
         stop = _Stop(iters, cfg.relative_fitness, cfg.relative_rmse, cfg.min_motion)
         try:
-            T, n = _icp_stage(subsets[n_points], target, T, distance, stop)
+            T, n = _icp_stage(subsets[n_points], target, T, distance, stop, path)
         except RegistrationFailedError as exc:
             if cfg.on_failure == "raise":
                 raise
@@ -277,8 +283,9 @@ def _correspondences(moved: np.ndarray, target: _Target, distance: float):
     return ok, idx[ok], d[ok]
 
 
-def _icp_stage(src, target, T, distance, stop: _Stop):
-    """One open3d-equivalent ICP run at a fixed correspondence distance; returns (T, updates)."""
+def _icp_stage(src, target, T, distance, stop: _Stop, path: list):
+    """One open3d-equivalent ICP run at a fixed correspondence distance; returns (T, updates),
+    every pose appended to ``path``."""
     moved = transform_points(T, src)
     ok, idx, d = _correspondences(moved, target, distance)
     fitness, rmse = _fit_stats(ok, d)
@@ -289,6 +296,7 @@ def _icp_stage(src, target, T, distance, stop: _Stop):
                 f"{distance * 1e6:.0f} µm, got {len(idx)}; is T_init close enough?")
         update = _solve_update(moved[ok], target.points[idx], target.normals[idx])
         T = update @ T
+        path.append(T)
         before, moved = moved, transform_points(update, moved)
         ok, idx, d = _correspondences(moved, target, distance)
         new_fitness, new_rmse = _fit_stats(ok, d)

@@ -1,8 +1,8 @@
 """The OCT and the registration for the recording (``scenarios.record``): the C-scan's B-scans
 on a ``bscan`` index timeline with the segmented surface over each, and the OCT cloud raw ->
-corrected -> aligned -> registered on a ``step`` timeline (raw and corrected in the OCT's own
-frame, then in the iiOCT's, coloured by the distance to its cloud), with the landmarks and
-fiducials labelled."""
+corrected -> aligned -> (ICP's poses) -> registered on a ``step`` timeline (raw and corrected
+in the OCT's own frame, then in the iiOCT's, coloured by the distance to its cloud), with the
+landmarks and fiducials labelled."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from octreg import nearest_distances
 
 STAGES = ("raw", "corrected", "aligned", "registered")
 BSCAN_ROWS = 384                 # [px] the largest depth of a logged B-scan
+ICP_STEPS, ICP_POINTS = 12, 20_000       # ICP poses shown between aligned and registered
 
 
 def record_bscans(rec, oct_cloud, every: int = 1) -> None:
@@ -38,17 +39,41 @@ def record_stages(rec, res, target_points: np.ndarray, target_landmarks) -> None
     rec.indexed("/registration/iioct_landmarks", "step", 0, "points3d",
                 points=target_landmarks.as_array(), labels=["fovea", "ONH"],
                 color=(80, 200, 255), radius=80e-6)
-    for k, (stage, dist) in enumerate(zip(STAGES, d)):
+    steps = _steps(res)
+    for stage, dist in zip(STAGES, d):
+        k = steps.index(stage) if stage != "registered" else len(steps) - 1
         rec.indexed("/registration/oct", "step", k, "points3d", points=getattr(res, stage),
                     values=dist, vmax=vmax, color=(255, 180, 60))
         rec.indexed("/registration/oct_landmarks", "step", k, "points3d",
                     points=_landmarks(res, stage), labels=[f"fovea ({stage})", "ONH"],
                     color=(255, 180, 60), radius=80e-6)
+    _icp_steps(rec, res, target_points, steps, vmax)
     if res.fiducials_registered is not None:
         labels = [f"F{i + 1}" for i in range(len(res.fiducials_registered))]
-        rec.indexed("/registration/fiducials", "step", len(STAGES) - 1, "points3d",
+        rec.indexed("/registration/fiducials", "step", len(steps) - 1, "points3d",
                     points=res.fiducials_registered, labels=labels, color=(60, 255, 120),
                     radius=60e-6)
+
+
+def _steps(res) -> list:
+    """The step timeline: the stages, with up to ICP_STEPS ICP poses (indices into its path)
+    between aligned and registered."""
+    path = None if res.icp is None else res.icp.path
+    if path is None or len(path) < 3:
+        return list(STAGES)
+    inner = np.unique(np.linspace(1, len(path) - 2, min(ICP_STEPS, len(path) - 2)).astype(int))
+    return [*STAGES[:3], *(int(i) for i in inner), STAGES[3]]
+
+
+def _icp_steps(rec, res, target_points: np.ndarray, steps: list, vmax: float) -> None:
+    """The corrected cloud (at most ICP_POINTS of it) at the ICP poses of ``steps``."""
+    cloud = res.corrected[::max(1, len(res.corrected) // ICP_POINTS)]
+    for k, i in enumerate(steps):
+        if isinstance(i, int):
+            T = res.icp.path[i]
+            moved = cloud @ T[:3, :3].T + T[:3, 3]
+            rec.indexed("/registration/oct", "step", k, "points3d", points=moved,
+                        values=nearest_distances(moved, target_points), vmax=vmax)
 
 
 def _landmarks(res, stage: str) -> np.ndarray:

@@ -95,11 +95,14 @@ def test_the_bscans_and_the_registration_steps_are_on_index_timelines(recorded):
     bscans = calls["indexed"]["/oct/bscans"]
     assert [a[:3] for a, _ in bscans] == [("bscan", w, "image") for w in range(0, 64, 2)]
     assert len(calls["indexed"]["/oct/bscans/surface"]) == len(bscans)
-    steps = calls["indexed"]["/registration/oct"]
-    assert [a[1] for a, _ in steps] == [0, 1, 2, 3]
+    steps = sorted(calls["indexed"]["/registration/oct"], key=lambda c: c[0][1])
+    icp = out.result.icp
+    assert len(icp.path) == icp.iterations + 1
+    np.testing.assert_allclose(icp.path[-1], icp.T, atol=1e-12)
+    assert [a[1] for a, _ in steps] == list(range(len(steps))) and len(steps) > 4
     np.testing.assert_array_equal(steps[-1][1]["points"], out.result.registered)
-    assert [k["values"] is None for _, k in steps] == [True, True, False, False]
-    assert all(k["values"].shape == (len(out.result.registered),) for _, k in steps[2:])
+    assert [k["values"] is None for _, k in steps[:3]] == [True, True, False]
+    assert all(k["values"] is not None for _, k in steps[3:])
     # the registered step's colours are the run's own distances (its reference is its cloud)
     np.testing.assert_allclose(steps[-1][1]["values"], out.distances, rtol=0, atol=1e-15)
     (_, labelled), = calls["indexed"]["/registration/fiducials"]
