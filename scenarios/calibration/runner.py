@@ -231,6 +231,7 @@ def _record(rec, rig: CalibRig, out: CalibOutput) -> None:
     rec.image("/oct/bscan/planning", out.planning_bscan)
     for i, s in enumerate(out.calibration):
         rec.image(f"/oct/bscan/calibration_{i:02d}", s.bscan)
+        _volume_step(rec, rig.voxel, i, s)
     enc = np.array([s.encoder for s in out.calibration])
     rec.points("/robot/calibration/encoder", enc, color=(255, 255, 255), radius=8e-6)
     for source, m in out.maps.items():
@@ -252,6 +253,19 @@ def _record(rec, rig: CalibRig, out: CalibOutput) -> None:
 
 
 _COLOURS = {"manual": (80, 200, 255), "automatic": (255, 180, 60)}
+_TRUE = (60, 255, 120)
+
+
+def _volume_step(rec, voxel: np.ndarray, i: int, shot) -> None:
+    """Calibration volume i on the ``calibration`` timeline: its B-scan through the true tip
+    with the tips found (per source) and the true one marked in pixels (u, v)."""
+    rec.indexed("/oct/calibration_volume", "calibration", i, "image", image=shot.bscan)
+    tips = {**shot.tips, "true": shot.truth.top_displayed}
+    for source, tip in tips.items():
+        if np.isfinite(tip).all():
+            rec.indexed(f"/oct/calibration_volume/{source}", "calibration", i, "points2d",
+                        points=[tip[:2] / voxel[:2] + 0.5],
+                        color=_COLOURS.get(source, _TRUE))
 
 
 def summary_markdown(f: dict) -> str:

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import rerun.chunk as rrc
 from scenario_helpers import reduced_calibration
 
 from scenarios.calibration.runner import run_calibration
@@ -40,8 +41,16 @@ def test_calibration_recording_verifies(tmp_path):
     subprocess.run([rerun, "analytics", "disable"], capture_output=True)
     scn = reduced_calibration(load(CALIBRATION_FILES / "subretinal.toml"), n_targets=2)
     rec = make_recorder("save", "calibration", tmp_path / "recording.rrd")
-    run_calibration(scn, rec)
+    result = run_calibration(scn, rec)
     rec.close()
     out = subprocess.run([rerun, "rrd", "verify", str(tmp_path / "recording.rrd")],
                          capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-2000:]
+    rows = {}
+    for chunk in rrc.RrdReader(tmp_path / "recording.rrd").stream():
+        if "calibration" in chunk.timeline_names:
+            rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+    # every calibration volume on the calibration timeline, with its true and found tips
+    n = result.figures["n_calibration_points"]
+    assert rows["/oct/calibration_volume"] == n and rows["/oct/calibration_volume/true"] == n
+    assert rows["/oct/calibration_volume/manual"] > 0
