@@ -297,3 +297,12 @@ class Scenario(Strict):
     pipeline: PipelineSection = PipelineSection()
     evaluation: EvaluationSection = EvaluationSection()
     recording: RecordingSection = RecordingSection()
+
+    @model_validator(mode="after")
+    def _line_paths_need_the_dense_reference(self):
+        name = self.trajectory.name
+        if self.evaluation.reference == "trajectory" and (name == "R1" or name.endswith(".csv")):
+            raise ValueError(f"evaluation.reference: a line path ({name!r}) surrounds no area "
+                             f"about the fovea to crop the CD and its floor in; expected "
+                             f"'dense_grid' for it")
+        return self

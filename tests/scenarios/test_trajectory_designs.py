@@ -21,6 +21,12 @@ def test_only_t1_and_t2_are_subsampled():
         with_values(load(SCENARIO), {"trajectory.name": "T3"})
 
 
+def test_a_line_path_is_judged_against_the_dense_reference():
+    with pytest.raises(ScenarioError, match="dense_grid"):
+        with_values(load(SCENARIO), FAST | {"trajectory.name": "R1",
+                                           "evaluation.reference": "trajectory"})
+
+
 @pytest.mark.parametrize("text, words", [("1,2\n", ">= 2 rows"), ("1,2,3\n4,5,6\n", "two"),
                                          ("a,b\nc,d\n", "readable")])
 def test_a_bad_csv_is_a_schema_error_naming_the_file(tmp_path, text, words):
