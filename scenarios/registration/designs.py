@@ -21,8 +21,7 @@ from ..errors import ConfigurationError
 from ..io import write_text
 from ..overrides import with_values
 from .execute import executor
-from .montecarlo import cell_stats, number
-from .report import fmt_number
+from .montecarlo import mean_ci_text, number
 from .sweep import acquisition_key
 
 DEFAULT_DESIGNS = ("T1:S1", "T1:S3", "T2:S3", "T3:S1", "T3:S2", "T3:S3", "R1:S2", "R1:S3")
@@ -73,12 +72,6 @@ def _by_design(rows: list[dict]) -> dict[str, list[dict]]:
     return out
 
 
-def _cell(values: list) -> str:
-    s = cell_stats(values)
-    if s["_values"] == 0:
-        return "n/a"
-    ci = s["_ci95"]
-    return fmt_number(s[""]) + ("" if not np.isfinite(ci) else f" ± {fmt_number(ci)}")
 
 
 def write_designs_report(folder: Path, rows: list[dict]) -> Path:
@@ -90,7 +83,7 @@ def write_designs_report(folder: Path, rows: list[dict]) -> Path:
     for design in sorted(by, key=lambda d: _mean(by[d], "acquisition_time_s")):
         rs = by[design]
         lines.append(f"| {design} | {len(rs)} | " + " | ".join(
-            _cell([r.get(f) for r in rs]) for f in FIGURES) + " |")
+            mean_ci_text([r.get(f) for r in rs]) for f in FIGURES) + " |")
     text = ["# Trajectory designs: acquisition time against true TRE", "",
             "Mean ± 95 % CI over seeds; µm unless marked. T1 and T2 as the scenario takes "
             "them (subsampled from the dense scan by default), the others acquired along "

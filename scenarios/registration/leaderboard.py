@@ -23,7 +23,7 @@ from ..errors import ConfigurationError
 from ..io import write_text
 from ..overrides import with_values
 from .execute import executor
-from .montecarlo import cell_stats, failed, number
+from .montecarlo import cell_stats, failed, mean_ci_text, number
 from .report import fmt_number
 from .sweep import SweepFilter, acquisition_key, shipped
 
@@ -70,13 +70,6 @@ def run_leaderboard(runs: list[Planned], out: Path,
                     progress=progress, overwrite=overwrite, resume=resume, backend=backend)
 
 
-def _cell(values: list) -> str:
-    """mean ± 95 % half-width over seeds (the mean alone for one seed)."""
-    s = cell_stats(values)
-    if s["_values"] == 0:
-        return "n/a"
-    ci = s["_ci95"]
-    return fmt_number(s[""]) + ("" if not np.isfinite(ci) else f" ± {fmt_number(ci)}")
 
 
 def _median(values: list) -> str:
@@ -91,11 +84,7 @@ def _configurations(rows: list[dict]) -> list[tuple]:
 
 
 def _methods(rows: list[dict]) -> list[str]:
-    seen = []
-    for r in rows:
-        if r.get("method") not in seen:
-            seen.append(r.get("method"))
-    return seen
+    return list(dict.fromkeys(r.get("method") for r in rows))         # in first-seen order
 
 
 def overall_markdown(rows: list[dict]) -> str:
@@ -127,7 +116,7 @@ def configuration_markdown(rows: list[dict], figure: str = "tre_um") -> str:
     for eye, traj, spacing in _configurations(rows):
         here = [r for r in rows if (r.get("eye"), r.get("trajectory"),
                                     r.get("spacing")) == (eye, traj, spacing)]
-        cells = [_cell([r.get(figure) for r in here if r.get("method") == m])
+        cells = [mean_ci_text([r.get(figure) for r in here if r.get("method") == m])
                  for m in methods]
         lines.append(f"| {eye} | {traj} | {spacing} | " + " | ".join(cells) + " |")
     return "\n".join(lines)

@@ -41,6 +41,15 @@ def cell_stats(values: list) -> dict:
             "_q1": float(q1), "_q3": float(q3), "_values": int(len(v))}
 
 
+def mean_ci_text(values: list, fmt=lambda v: f"{v:.1f}") -> str:
+    """"mean ± 95 % half-width" over the finite ``values`` (the mean alone for one, "n/a" for
+    none)."""
+    s = cell_stats(values)
+    if s["_values"] == 0:
+        return "n/a"
+    return fmt(s[""]) + ("" if not np.isfinite(s["_ci95"]) else f" ± {fmt(s['_ci95'])}")
+
+
 def ci95(v: np.ndarray) -> float:
     """Half-width of the two-sided 95 % Student t confidence interval of the mean of ``v``
     (NaN for fewer than two values)."""

@@ -44,7 +44,7 @@ def entity(scene, body: str) -> str:
     """The entity path of a body: /world/eye/<part> for the eye and the head that carries it,
     /world/robot/<part> for the robot and its instrument (nested names joined by '.')."""
     head, _, rest = body.partition("/")
-    part = re.sub(r"[^A-Za-z0-9_.-]", "_", rest.strip("/").replace("/", ".")) or "root"
+    part = _safe(rest.strip("/").replace("/", ".")) or "root"
     if head == scene.eye.name:
         return f"/world/eye/{part}"
     if head == "head":
@@ -52,12 +52,17 @@ def entity(scene, body: str) -> str:
     return f"/world/robot/{part}"
 
 
+def _safe(name: str) -> str:
+    """``name`` with every character an entity path part cannot hold made "_"."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", name)
+
+
 def _bodies(rec, scene, times, joints, eye_poses) -> None:
     poses = body_poses(scene, joints, eye_poses)
     for g in geom_meshes(scene.model):
         if g.body != "world":
-            name = re.sub(r"[^A-Za-z0-9_.-]", "_", g.name.split("/")[-1])
-            rec.mesh(f"{entity(scene, g.body)}/{name}", g.vertices, g.faces,
+            rec.mesh(f"{entity(scene, g.body)}/{_safe(g.name.split('/')[-1])}", g.vertices,
+                     g.faces,
                      color=tuple(int(255 * c) for c in g.rgba[:3]))
     for body, T in poses.items():
         if body != "world":

@@ -7,6 +7,12 @@ import numpy as np
 MM = 1e-3
 
 
+def is_line_path(name: str) -> bool:
+    """Whether the design ``trajectory.name`` is a line (R1's strokes, a CSV path) rather than
+    a path that surrounds an area about the fovea (T1, T2, T3)."""
+    return name == "R1" or name.endswith(".csv")
+
+
 def read_waypoints(path: str) -> tuple[tuple[float, float], ...]:
     """The waypoints [m] of a CSV of x_mm, y_mm rows ('#' comments): eye frame, the tangent
     plane at the fovea, +x nasal. ValueError naming the file and what is wrong."""

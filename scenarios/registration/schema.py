@@ -15,7 +15,7 @@ from sim.trajectories import SAFETY_MARGIN
 
 from ..strict import Name, Seed, Strict, count
 from .methods import load_method, valid_names
-from .paths import read_waypoints
+from .paths import is_line_path, read_waypoints
 
 Positive = Annotated[float, Field(gt=0.0)]
 SemiAxis = Annotated[float, Field(ge=5.0, le=20.0)]     # [mm] of a retina, human to porcine
@@ -301,7 +301,7 @@ class Scenario(Strict):
     @model_validator(mode="after")
     def _line_paths_need_the_dense_reference(self):
         name = self.trajectory.name
-        if self.evaluation.reference == "trajectory" and (name == "R1" or name.endswith(".csv")):
+        if self.evaluation.reference == "trajectory" and is_line_path(name):
             raise ValueError(f"evaluation.reference: a line path ({name!r}) surrounds no area "
                              f"about the fovea to crop the CD and its floor in; expected "
                              f"'dense_grid' for it")

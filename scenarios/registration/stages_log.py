@@ -39,13 +39,13 @@ def record_stages(rec, res, target_points: np.ndarray, target_landmarks) -> None
     rec.indexed("/registration/iioct_landmarks", "step", 0, "points3d",
                 points=target_landmarks.as_array(), labels=["fovea", "ONH"],
                 color=(80, 200, 255), radius=80e-6)
-    steps = _steps(res)
+    steps, at = _steps(res), _landmark_rows(res)
     for stage, dist in zip(STAGES, d):
         k = steps.index(stage) if stage != "registered" else len(steps) - 1
         rec.indexed("/registration/oct", "step", k, "points3d", points=getattr(res, stage),
                     values=dist, vmax=vmax, color=(255, 180, 60))
         rec.indexed("/registration/oct_landmarks", "step", k, "points3d",
-                    points=_landmarks(res, stage), labels=[f"fovea ({stage})", "ONH"],
+                    points=getattr(res, stage)[at], labels=[f"fovea ({stage})", "ONH"],
                     color=(255, 180, 60), radius=80e-6)
     _icp_steps(rec, res, target_points, steps, vmax)
     if res.fiducials_registered is not None:
@@ -76,12 +76,8 @@ def _icp_steps(rec, res, target_points: np.ndarray, steps: list, vmax: float) ->
                         values=nearest_distances(moved, target_points), vmax=vmax)
 
 
-def _landmarks(res, stage: str) -> np.ndarray:
-    """(2, 3) fovea and ONH of the OCT cloud at ``stage`` (moved as the cloud is)."""
-    raw = res.landmarks_registered.as_array()
-    if stage == "registered":
-        return raw
-    # the landmarks are (snapped to, or found among) cloud points, and every stage holds the
-    # same points in the same order: the registered cloud's nearest point indexes them
-    _, idx = cKDTree(res.registered).query(raw)
-    return getattr(res, stage)[idx]
+def _landmark_rows(res) -> np.ndarray:
+    """(2,) rows of the fovea and the ONH in the clouds: the landmarks are (snapped to, or found
+    among) cloud points, and every stage holds the same points in the same order, so the
+    registered cloud's nearest points index them at every stage."""
+    return cKDTree(res.registered).query(res.landmarks_registered.as_array())[1]
