@@ -1,5 +1,6 @@
 """The ``eyesim`` commands over many runs, on the batch engine: sweep, study, ablation,
-leaderboard, trajectories, fig8, and report (a sweep folder's tables and figures again)."""
+leaderboard, trajectories, budget, fig8, and report (a sweep folder's tables and figures
+again)."""
 
 from __future__ import annotations
 
@@ -179,6 +180,38 @@ def trajectories(scenario: Path = typer.Option(
     engine = backend_of(backend, workers, address)
     work = partial(run_designs, out=out, overwrite=overwrite, resume=resume)
     run_batch("trajectories", runs, work, lambda rows: write_designs_report(out, rows), engine)
+
+
+@app.command()
+def budget(files: list[Path] = typer.Argument(None, help="Targeting scenario files (default: "
+                                                         "the shipped ones, both eyes)."),
+           seeds: str = typer.Option("3", help="N (seeds 0..N-1) or a list 0,1,2."),
+           set_: list[str] = typer.Option([], "--set", help="KEY=VALUE for every run "
+                                                           "(repeatable)."),
+           out: Path = typer.Option(Path("runs/budget"), help="Output folder."),
+           workers: int = WORKERS, backend: str = BACKEND, address: str = ADDRESS,
+           resume: bool = RESUME,
+           overwrite: bool = typer.Option(False, help="Replace the results of run folders "
+                                                      "that already hold some.")):
+    """The error budget of targeting: each file with every error source, with each switched
+    off in turn, and with all off, over seeds: budget.csv, budget.md and budget.png."""
+    from .registration.sweep import parse_seeds
+    from .shipped import TARGETING_FILES
+    from .targeting.budget import plan_budget, run_budget, write_budget_report
+
+    files = files or sorted(TARGETING_FILES.glob("*.toml"))
+    scenarios = []
+    for f in files:
+        scn = scenario_of(f, None, set_)
+        if scn.kind != "targeting":
+            raise typer.BadParameter(f"{f}: expected a targeting scenario (kind = "
+                                     f"\"targeting\"), got kind {scn.kind!r}",
+                                     param_hint="FILES")
+        scenarios.append((f.stem, scn))
+    runs = plan_budget(scenarios, parse_seeds(seeds))               # every row checked first
+    engine = backend_of(backend, workers, address)
+    work = partial(run_budget, out=out, overwrite=overwrite, resume=resume)
+    run_batch("budget", runs, work, lambda rows: write_budget_report(out, rows), engine)
 
 
 @app.command()

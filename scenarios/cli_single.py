@@ -34,16 +34,17 @@ def validate(files: list[Path] = typer.Argument(..., help="Scenario TOML files."
 
 
 @app.command("run")
-def run_cmd(file: Path = typer.Argument(..., help="A scenario TOML file (registration or "
-                                                    "calibration)."),
+def run_cmd(file: Path = typer.Argument(..., help="A scenario TOML file (registration, "
+                                                    "calibration or targeting)."),
             out: Path = typer.Option(None, help="Output folder (default runs/<file stem>)."),
             seed: int = typer.Option(None, help="Override the scenario's seed."),
             set_: list[str] = typer.Option([], "--set", help="KEY=VALUE override "
                                                             "(repeatable)."),
             rerun: str = typer.Option("off", help="Rerun recording: save, spawn or off."),
             overwrite: bool = typer.Option(False, help="Replace the results a folder holds.")):
-    """Run one scenario; write result.json (and recording.rrd): a registration (seed 000) or,
-    for kind = "calibration", a calibration and targeting run (seed 001) with its report."""
+    """Run one scenario; write result.json (and recording.rrd): a registration (seed 000); for
+    kind = "calibration", a calibration and targeting run (seed 001) with its report; for
+    kind = "targeting", a registration whose sites, picked in the OCT, the robot then reaches."""
     _run_file(file, out, seed, set_, rerun, overwrite, None)
 
 
@@ -89,6 +90,10 @@ def _executor(scn, status, kept: list):
         from .calibration.execute import executor
 
         return executor(lambda msg: status.update(f"{scn.name}: {msg}"), keep=kept)
+    if scn.kind == "targeting":
+        from .targeting.execute import executor
+
+        return executor(progress=lambda msg: status.update(f"{scn.name}: {msg}"), keep=kept)
     from .registration.execute import executor
 
     return executor(picture=True, keep=kept)
@@ -100,6 +105,9 @@ def _print_run(scn, output, out: Path) -> None:
 
         console.print(summary_markdown(output.figures))
         console.print(f"report: {out / 'report.md'}")
+    elif scn.kind == "targeting":
+        console.print(_targeting_table(output.figures))
+        console.print(f"report: {out / 'report.md'}, picture: {out / 'targets.png'}")
     else:
         console.print(_run_table(output.figures))
         console.print(f"picture: {out / 'registration.png'}")
@@ -117,6 +125,18 @@ def _run_table(f: dict) -> Table:
                 "rcm_deviation_max_um", "tracking_error_rms_um", "eye_motion_rms_um"):
         t.add_row(key, f"{f[key]:.4g}" if f.get(key) is not None else "n/a")
     t.add_row("icp status", f["icp"]["status"])
+    return t
+
+
+def _targeting_table(f: dict) -> Table:
+    t = Table(title=f"{f['scenario']['name']}: targeting error {f['targeting_error_um']:.1f} µm"
+                    f" (true TRE {f['tre_um']:.1f} µm)")
+    for c in ("site", "3-D (µm)", "lateral (µm)", "axial (µm)", "margin (µm)", "touched"):
+        t.add_column(c, justify="left" if c == "site" else "right")
+    for r in f["sites"]:
+        t.add_row(r["name"], f"{r['error_um']:.1f}", f"{r['lateral_um']:.1f}",
+                  f"{r['axial_um']:+.1f}", f"{r['min_margin_um']:.0f}",
+                  ", ".join(r["touched_parts"]) or "no")
     return t
 
 

@@ -1,7 +1,8 @@
-"""Scenario files of either kind: ``load(path)`` reads TOML and ``parse(data)`` validates it as
-a registration (seed 000, the default kind) or calibration (seed 001) scenario, raising
-``ScenarioError`` with one line per bad field. Each kind's schema and its resolution to SI
-specs live in ``scenarios.registration.schema`` and ``scenarios.calibration.schema``."""
+"""Scenario files of every kind: ``load(path)`` reads TOML and ``parse(data)`` validates it as
+a registration (seed 000, the default kind), calibration (seed 001) or targeting scenario,
+raising ``ScenarioError`` with one line per bad field. Each kind's schema and its resolution to
+SI specs live in ``scenarios.registration``, ``scenarios.calibration`` and
+``scenarios.targeting`` (a registration scenario and its ``[targeting]`` section)."""
 
 from __future__ import annotations
 
@@ -15,8 +16,10 @@ from .calibration.schema import CalibrationScenario
 from .errors import ScenarioError
 from .registration.schema import Scenario
 from .strict import format_errors
+from .targeting.schema import TargetingScenario
 
-KINDS = {"registration": Scenario, "calibration": CalibrationScenario}
+KINDS = {"registration": Scenario, "calibration": CalibrationScenario,
+         "targeting": TargetingScenario}
 
 
 def load(path: Path):
@@ -47,7 +50,8 @@ def read_text(path: Path) -> str:
 
 def parse(data: dict, source: str = "scenario"):
     """Validate a scenario given as a dict: a ``Scenario`` (registration, the default kind) or,
-    with kind = "calibration", a ``CalibrationScenario``; raises ScenarioError with one line
+    with kind = "calibration", a ``CalibrationScenario``, with kind = "targeting", a
+    ``TargetingScenario``; raises ScenarioError with one line
     per problem."""
     kind = data.get("kind", "registration")
     if not isinstance(kind, str) or kind not in KINDS:

@@ -7,3 +7,4 @@ from pathlib import Path
 FILES = Path(__file__).parent / "files"
 REGISTRATION_FILES = FILES / "registration"
 CALIBRATION_FILES = FILES / "calibration"
+TARGETING_FILES = FILES / "targeting"

@@ -20,7 +20,9 @@ class ServoResult:
     """End of a ``servo_to`` run: q (n,) true (link) and q_read (n,) encoder joint positions after
     settling; position (3,) the measured tip when the loop stopped and its distance ``error``
     [m] to the target; truth_position (3,) the exact tip after settling and truth_error [m];
-    time [s] when the loop stopped; iterations of the control loop."""
+    time [s] when the loop stopped; iterations of the control loop; track: the exact tip's
+    positions and directions (K, 3) each at every control iteration and after settling (the
+    path the instrument really took: its clearance is judged on it)."""
 
     q: np.ndarray
     q_read: np.ndarray
@@ -30,6 +32,7 @@ class ServoResult:
     truth_error: float
     time: float
     iterations: int
+    track: tuple[np.ndarray, np.ndarray] | None = None
 
 
 def servo_to(rig: Rig, target, rng: np.random.Generator, q0=None, gain: float = 2.0,
@@ -81,11 +84,12 @@ def _settle(rig, data, rng, q_cmd, stop, settle, error) -> ServoResult:
     data.ctrl[rig.actuator_ids] = q_cmd
     mujoco.mj_step(rig.model, data, max(1, int(round(settle / rig.model.opt.timestep))))
     q = data.qpos[rig.qpos_adr].copy()
-    q_link = q if err is None else err.links(rig, np.vstack(motor + [q]))[-1]
-    truth = rig.true_tip(mujoco.MjData(rig.model), q_link[None])[0][0]
-    return ServoResult(q_link, _read(rig, err, q, rng), x,
+    links = np.vstack(motor + [q]) if err is None else err.links(rig, np.vstack(motor + [q]))
+    track = rig.true_tip(mujoco.MjData(rig.model), links)
+    truth = track[0][-1]
+    return ServoResult(links[-1], _read(rig, err, q, rng), x,
                        float(np.linalg.norm(x_d - x)), truth,
-                       float(np.linalg.norm(x_d - truth)), t_stop, iterations)
+                       float(np.linalg.norm(x_d - truth)), t_stop, iterations, track)
 
 
 def _read(rig: Rig, err: DrawnRobotError | None, q_motor: np.ndarray, rng) -> np.ndarray:

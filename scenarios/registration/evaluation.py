@@ -139,7 +139,7 @@ def floor_points(cscan, pixels: np.ndarray, moved=None) -> np.ndarray:
     each point is carried to its place at surgery (``sim.deformation.displacement``)."""
     hits = cscan.truth.hits_world[pixels[:, 0], pixels[:, 2]]
     hits = hits[np.isfinite(hits[:, 0])]
-    return hits if moved is None else hits + _displacement(hits, *moved)
+    return carried(hits, moved)
 
 
 def floor_figures(points: np.ndarray, reference: np.ndarray, crop_radius, axis_xy: np.ndarray,
@@ -151,6 +151,12 @@ def floor_figures(points: np.ndarray, reference: np.ndarray, crop_radius, axis_x
     placed = in_frame(T_measured_world, points)
     cd = chamfer_distance(placed, reference, crop_radius, axis_xy=axis_xy)
     return {"cd_floor_um": cd * 1e6}
+
+
+def carried(points: np.ndarray, moved=None) -> np.ndarray:
+    """World retina points (N, 3) [m] at the diagnostic OCT carried to surgery; moved as in
+    ``floor_points`` (None: the eye did not change)."""
+    return points if moved is None else points + _displacement(points, *moved)
 
 
 def _displacement(points: np.ndarray, before, after, T_world_eye: np.ndarray) -> np.ndarray:

@@ -64,7 +64,8 @@ class RunOutput:
     off/on); in_crop: (N,) those inside the Chamfer crop (Fig. 7); target_points,
     reference_points: the run's iiOCT cloud and the evaluation reference (M, 3) [m];
     crop_axis: (2,) x, y of the crop's axis [m] (the annotated iiOCT fovea); target_landmarks:
-    the iiOCT cloud's landmarks the registration aligned to."""
+    the iiOCT cloud's landmarks the registration aligned to; context: what a run built on
+    this one (``scenarios.targeting``) needs of it (``RunContext``)."""
 
     figures: dict
     distances: np.ndarray
@@ -74,6 +75,23 @@ class RunOutput:
     reference_points: np.ndarray
     crop_axis: np.ndarray
     target_landmarks: object = None
+    context: "RunContext | None" = None
+
+
+@dataclass(frozen=True, eq=False)
+class RunContext:
+    """specs: the run's resolved specs; oct_cloud: the segmented OCT; scale (3,): the z-up
+    factors its source cloud was scaled by; target_cloud, reference: the iiOCT clouds; frame
+    (4, 4) T_measured_world of the robot's measured frame (None: an exact robot; truth, for
+    the evaluation only); surgery: the eye during the scan (``Surgery``, truth)."""
+
+    specs: object
+    oct_cloud: object
+    scale: np.ndarray
+    target_cloud: IioctCloud
+    reference: IioctCloud
+    frame: np.ndarray | None
+    surgery: "Surgery"
 
 
 def run(scn: Scenario, acquirer: Acquirer | None = None, recorder=None) -> RunOutput:
@@ -113,8 +131,9 @@ def run(scn: Scenario, acquirer: Acquirer | None = None, recorder=None) -> RunOu
     figures["oct_field_scale"] = scale[:2].tolist()
     figures["timings_s"]["evaluation"] = time.perf_counter() - t0
     figures |= evaluation
+    context = RunContext(specs, oct_cloud, scale, target_cloud, reference, frame, at)
     out = RunOutput(figures, distances, in_crop, res, target.points, reference.points,
-                    target.landmarks.fovea[:2].copy(), target.landmarks)
+                    target.landmarks.fovea[:2].copy(), target.landmarks, context)
     record_run(recorder, scene, scn.name, oct_cloud, target_cloud, reference, out,
                specs.recording)
     return out

@@ -15,10 +15,17 @@ from scenarios.registration import acquire
 from scenarios.registration.demo import DEMO_PIPELINE
 from scenarios.registration.specs import resolve as resolve_registration
 from scenarios.schema import load
-from scenarios.shipped import CALIBRATION_FILES, REGISTRATION_FILES
+from scenarios.shipped import CALIBRATION_FILES, REGISTRATION_FILES, TARGETING_FILES
+from scenarios.targeting.specs import resolve as resolve_targeting_section
+
+
+def resolve_targeting(scn):
+    return resolve_registration(scn), resolve_targeting_section(scn)
+
 
 SHIPPED = {"registration": (REGISTRATION_FILES / "model_eye_T2_S3.toml", resolve_registration),
-           "calibration": (CALIBRATION_FILES / "subretinal.toml", resolve_calibration)}
+           "calibration": (CALIBRATION_FILES / "subretinal.toml", resolve_calibration),
+           "targeting": (TARGETING_FILES / "model_eye.toml", resolve_targeting)}
 
 
 def leaves(data: dict, prefix: str = ""):
@@ -48,6 +55,8 @@ def candidates(value, tp) -> list:
     if isinstance(value, bool):
         return [not value]
     if isinstance(value, list):
+        if value and isinstance(value[0], dict):            # tables: fewer of them
+            return [value[:1], value[1:]]
         if value and isinstance(value[0], str):
             return [[c for c in choices[:1]] or value[:1]] + [value[:1]]
         return [[value[0] + 2, *value[1:]]]
@@ -81,7 +90,7 @@ def perturbations(scn, key: str, value, resolve=None, required: bool = True) -> 
 def test_every_leaf_key_changes_the_resolved_specs(kind):
     """Every key changes the resolved specs of a shipped file of its kind (registration: of
     the open-sky model eye or the closed-sky porcine eye; a closed-sky key acts in the
-    latter)."""
+    latter; targeting: its own section's keys)."""
     path, resolve = SHIPPED[kind]
     paths = [path] + ([REGISTRATION_FILES / "porcine_T1_S1.toml"] if kind == "registration"
                       else [])
@@ -89,8 +98,10 @@ def test_every_leaf_key_changes_the_resolved_specs(kind):
     for p in paths:
         scn = load(p)
         base = resolve(scn)
-        keys = [(k, v) for k, v in leaves(scn.model_dump(mode="json")) if k != "kind"]
-        assert len(keys) > 15
+        # a targeting file's registration keys are the registration kind's
+        keys = [(k, v) for k, v in leaves(scn.model_dump(mode="json")) if k != "kind"
+                and (kind != "targeting" or k.startswith("targeting."))]
+        assert len(keys) > (8 if kind == "targeting" else 15)
         here = {k for k, v in keys if all(_resolves_to(resolve, other, base)
                                           for other in perturbations(scn, k, v))}
         dead = here if dead is None else dead & here
