@@ -26,6 +26,7 @@ from .aim import Aims, aims_of, instrument_axes
 from .evaluate import mapping_errors, site_row, summary
 from .pick import Picks, displayed, pick
 from .reach import reach
+from .recording import record_targeting
 from .sites import Sites, at_diagnosis, at_surgery, intended, rcm_axes, sites_of
 from .specs import resolve
 
@@ -54,42 +55,55 @@ class TargetingOutput:
 def run_targeting(scn, acquirer: Acquirer | None = None, recorder=None,
                   progress=lambda msg: None) -> TargetingOutput:
     """Register, then pick, map, reach and judge every site of ``scn.targeting``."""
-    acquirer = acquirer or Acquirer()
-    reg = run(scn, acquirer, recorder or NullRecorder())
-    ctx, spec = reg.context, resolve(scn)
+    acquirer, recorder = acquirer or Acquirer(), recorder or NullRecorder()
+    reg = run(scn, acquirer, recorder)
+    spec, ctx = resolve(scn), reg.context
     scene = acquirer.scene(ctx.specs)
     _check_robot(scene)
     rngs = streams(scn.seed, STREAMS, domain=DOMAIN)
-    sites, oct_eye = sites_of(spec), ctx.specs.oct.eye or scene.eye
-    diagnosis = at_diagnosis(sites, oct_eye, scene.T_world_eye)                      # truth
-    surgery = at_surgery(sites, oct_eye, scene.eye, scene.T_world_eye)
-    shown = displayed(ctx.oct_cloud.cscan, diagnosis)
-    picks = pick(ctx.oct_cloud, ctx.scale, shown, rngs["pick"], spec.pick_noise)
+    sites = sites_of(spec)
+    truth = _truth(sites, ctx, scene)                                   # evaluation only
+    picks = pick(ctx.oct_cloud, ctx.scale, truth.shown, rngs["pick"], spec.pick_noise)
     drawn = draw_robot_error(ctx.specs.motion.error, scene.rig,
-                             streams(scn.seed, SCAN_STREAMS)["robot"])
-    mapped = _mapped(spec.registration, reg, picks, oct_eye, scene)
-    axes = instrument_axes(scene, mapped, None if drawn is None else drawn.kin)
-    aims = aims_of(mapped, axes, sites.standoff, spec.approach)
-    true_axes = _true_axes(scene, surgery)
-    targets = intended(surgery, true_axes, sites.standoff)
+                             streams(scn.seed, SCAN_STREAMS)["robot"])   # the scan's robot
+    mapped = _mapped(spec.registration, reg, picks, scene)
+    aims = aims_of(mapped, instrument_axes(scene, mapped, None if drawn is None else drawn.kin),
+                   sites.standoff, spec.approach)
     motion = eye_motion(scene, ctx.specs, rngs["physio"])
-    map_err = mapping_errors(mapped, apply(ctx.surgery.T_moved, surgery), ctx.frame)
-    pick_err = np.linalg.norm(true_positions(ctx.oct_cloud.cscan, picks.pixels) - diagnosis,
-                              axis=1)
-    rows, tips = [], []
+    rows, tracks = [], []
     for k, name in enumerate(sites.names):
         progress(f"site {name} ({k + 1}/{len(sites.names)})")
         r = reach(scene, aims.aims[k], aims.pre[k], spec, rngs["reach"],
                   ctx.specs.motion.mode, drawn, motion)
-        rows.append(_site(sites, k) | site_row(scene, r, targets[k], true_axes[k])
-                    | {"pick_error_um": float(pick_err[k]) / UM,
-                       "mapping_error_um": float(map_err[k]) / UM,
-                       "servo_residual_um": float(np.linalg.norm(r.measured - aims.aims[k]))
-                       / UM})
-        tips.append(r.positions[-1])
+        rows.append(_row(sites, k, scene, r, truth, picks, aims, ctx))
+        tracks.append(r.positions)
     figures = reg.figures | summary(rows) | {"targeting_registration": spec.registration,
                                              "sites": rows}
-    return TargetingOutput(figures, reg, sites, picks, aims, targets, np.array(tips), shown)
+    out = TargetingOutput(figures, reg, sites, picks, aims, truth.targets,
+                          np.array([t[-1] for t in tracks]), truth.shown)
+    record_targeting(recorder, out, tracks)
+    return out
+
+
+@dataclass(frozen=True)
+class _Truth:
+    """The sites (K, 3) world [m] at the diagnostic OCT and at surgery (rest pose), where the
+    OCT displays them (oct frame), the instrument's true axes at them and the intended tips."""
+
+    diagnosis: np.ndarray
+    surgery: np.ndarray
+    shown: np.ndarray
+    axes: np.ndarray
+    targets: np.ndarray
+
+
+def _truth(sites: Sites, ctx, scene) -> _Truth:
+    oct_eye = ctx.specs.oct.eye or scene.eye
+    diagnosis = at_diagnosis(sites, oct_eye, scene.T_world_eye)
+    surgery = at_surgery(sites, oct_eye, scene.eye, scene.T_world_eye)
+    axes = _true_axes(scene, surgery)
+    return _Truth(diagnosis, surgery, displayed(ctx.oct_cloud.cscan, diagnosis), axes,
+                  intended(surgery, axes, sites.standoff))
 
 
 def _check_robot(scene) -> None:
@@ -101,13 +115,14 @@ def _check_robot(scene) -> None:
                                  "set eye.mobile = false or use robot.name = \"rcm4dof\"")
 
 
-def _mapped(mode: str, reg: RunOutput, picks: Picks, oct_eye, scene) -> np.ndarray:
+def _mapped(mode: str, reg: RunOutput, picks: Picks, scene) -> np.ndarray:
     """(K, 3) the picks in the robot's measured frame [m]: through the registration, or
     ("exact", an error-budget row) where the picked voxels truly are at surgery."""
     if mode == "measured":
         return reg.result.map_points(picks.points)
     ctx = reg.context
-    moved = None if ctx.specs.oct.eye is None else (oct_eye, scene.eye, scene.T_world_eye)
+    moved = None if ctx.specs.oct.eye is None else (ctx.specs.oct.eye, scene.eye,
+                                                    scene.T_world_eye)
     truth = carried(true_positions(ctx.oct_cloud.cscan, picks.pixels), moved)
     return in_frame(ctx.frame, apply(ctx.surgery.T_moved, truth))
 
@@ -121,6 +136,17 @@ def _true_axes(scene, points: np.ndarray) -> np.ndarray:
     return np.broadcast_to(axis, points.shape).copy()
 
 
-def _site(sites: Sites, k: int) -> dict:
+def _row(sites: Sites, k: int, scene, r, truth: _Truth, picks: Picks, aims: Aims,
+         ctx) -> dict:
+    """Site k's table row: what it is, how it was reached (``evaluate.site_row``), how far
+    the pick's voxel truly is from the site, the map from the site's true place (the scan's
+    mean eye pose, the robot's measured frame) and the servo from its aim."""
+    picked = true_positions(ctx.oct_cloud.cscan, picks.pixels[k:k + 1])[0]
+    site = apply(ctx.surgery.T_moved, truth.surgery[k:k + 1])
     return {"name": sites.names[k], "x_mm": float(sites.xy[k, 0]) / MM,
-            "y_mm": float(sites.xy[k, 1]) / MM, "standoff_mm": float(sites.standoff[k]) / MM}
+            "y_mm": float(sites.xy[k, 1]) / MM, "standoff_mm": float(sites.standoff[k]) / MM,
+            **site_row(scene, r, truth.targets[k], truth.axes[k]),
+            "pick_error_um": float(np.linalg.norm(picked - truth.diagnosis[k])) / UM,
+            "mapping_error_um": float(mapping_errors(aims.mapped[k:k + 1], site,
+                                                     ctx.frame)[0]) / UM,
+            "servo_residual_um": float(np.linalg.norm(r.measured - aims.aims[k])) / UM}

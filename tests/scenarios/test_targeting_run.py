@@ -2,6 +2,7 @@
 error against the registration's own error at the site, and the error budget's runs."""
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -24,8 +25,9 @@ ONE_SITE = [{"name": "a", "x_mm": 1.0, "y_mm": 0.6}, {"name": "b", "x_mm": -1.2,
 
 @pytest.mark.parametrize("stem", ["model_eye", "porcine"])
 def test_the_shipped_targeting_files_run_from_the_cli(tmp_path: Path, stem):
+    rerun = ["--rerun", "save"] if stem == "porcine" else []
     out = subprocess.run(EYESIM + ["run", str(TARGETING_FILES / f"{stem}.toml"), "--out",
-                                   str(tmp_path)], capture_output=True, text=True)
+                                   str(tmp_path), *rerun], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-2000:]
     f = json.loads((tmp_path / "result.json").read_text())
     assert f["scenario"]["kind"] == "targeting" and len(f["sites"]) == 6
@@ -39,6 +41,20 @@ def test_the_shipped_targeting_files_run_from_the_cli(tmp_path: Path, stem):
     assert "| ring030 |" in report and "Targeting error" in report
     assert (tmp_path / "targets.png").read_bytes()[:4] == b"\x89PNG"
     assert "targeting error" in out.stdout
+    if rerun:
+        _check_recording(tmp_path / "recording.rrd", [r["name"] for r in f["sites"]])
+
+
+def _check_recording(path: Path, names: list[str]) -> None:
+    """The recording verifies and holds each site's approach and the stopped tips."""
+    import rerun.chunk as rrc
+
+    exe = shutil.which("rerun", path=str(Path(sys.executable).parent))
+    verify = subprocess.run([exe, "rrd", "verify", str(path)], capture_output=True, text=True)
+    assert verify.returncode == 0, verify.stderr[-2000:]
+    entities = {chunk.entity_path for chunk in rrc.RrdReader(path).stream()}
+    assert {f"/world/targeting/{n}/approach" for n in names} <= entities
+    assert {"/world/targeting/stopped", "/world/targeting/intended", "/clouds/iioct"} <= entities
 
 
 def _small(world: str, **targeting):
