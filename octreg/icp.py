@@ -245,7 +245,7 @@ def _check_surface(points: np.ndarray) -> None:
 
 
 def _prepare_target(tgt: np.ndarray, neighbours: int) -> _Target:
-    return _Target(tgt, estimate_normals(tgt, neighbours), cKDTree(tgt))
+    return _Target(tgt, estimate_normals(tgt, neighbours), cKDTree(tgt, balanced_tree=False))
 
 
 def _schedule(max_distance, coarse_distance, max_iterations, max_source_points):

@@ -77,7 +77,7 @@ def fit_sphere(points, robust: bool = True, max_iterations: int = 100) -> Sphere
     weights = np.ones(len(p))
     for _ in range(max_iterations):
         d = p - x[:3]
-        dist = np.linalg.norm(d, axis=1)
+        dist = np.sqrt(np.einsum("ij,ij->i", d, d))
         res = dist - x[3]
         if robust:
             weights = _tukey_weights(res)
@@ -116,10 +116,15 @@ def as_sphere(sphere, name: str) -> Sphere:
 
 
 def _gauss_newton_step(unit: np.ndarray, res: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Weighted Gauss–Newton step of eq. 2 for (c, r); J = [-unit, -1]."""
-    J = np.column_stack([-unit, -np.ones(len(res))])
-    JW = J * weights[:, None]
-    step, *_ = np.linalg.lstsq(JW.T @ J, -JW.T @ res, rcond=None)
+    """Weighted Gauss–Newton step of eq. 2 for (c, r); J = [-unit, -1]: the 4 x 4 normal
+    equations J^T W J step = -J^T W res summed directly (no (N, 4) Jacobian)."""
+    wu = unit * weights[:, None]
+    A = np.empty((4, 4))
+    A[:3, :3] = wu.T @ unit
+    A[:3, 3] = A[3, :3] = wu.sum(axis=0)
+    A[3, 3] = weights.sum()
+    b = np.append(wu.T @ res, weights @ res)           # -J^T W res with J = [-unit, -1]
+    step, *_ = np.linalg.lstsq(A, b, rcond=None)
     return step
 
 

@@ -62,21 +62,28 @@ def real_harmonic(n: int, m: int, directions: np.ndarray) -> np.ndarray:
     """4pi-normalised real spherical harmonic (N,) of degree n (the l of a mode) and order m at
     unit eye-frame directions (N, 3), polar axis toward the fovea (-z); cos(m phi) for m >= 0,
     sin(|m| phi) for m < 0."""
-    u = np.asarray(directions, dtype=float)
+    return _harmonic(n, m, *_polar(np.asarray(directions, dtype=float)))
+
+
+def _polar(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(cos of the polar angle from the fovea, azimuth) (N,) each of unit directions (N, 3)."""
+    return np.clip(-u[:, 2], -1.0, 1.0), np.arctan2(u[:, 1], u[:, 0])
+
+
+def _harmonic(n: int, m: int, cos_theta: np.ndarray, phi: np.ndarray) -> np.ndarray:
     k = abs(m)
     norm = sqrt((2.0 if k else 1.0) * (2 * n + 1) * factorial(n - k) / factorial(n + k))
-    legendre = (-1.0) ** k * lpmv(k, n, np.clip(-u[:, 2], -1.0, 1.0))   # drop the CS phase
-    phi = np.arctan2(u[:, 1], u[:, 0])
+    legendre = (-1.0) ** k * lpmv(k, n, cos_theta)                     # drop the CS phase
     return norm * legendre * (np.cos(k * phi) if m >= 0 else np.sin(k * phi))
 
 
 def mode_radius(modes, directions: np.ndarray) -> np.ndarray:
     """Radial offset (N,) [m] of the shape modes at unit directions (N, 3), zero at the fovea."""
     u = np.asarray(directions, dtype=float)
-    fovea = np.array([[0.0, 0.0, -1.0]])
+    polar, fovea = _polar(u), _polar(np.array([[0.0, 0.0, -1.0]]))       # angles once
     out = np.zeros(len(u))
     for n, m, amplitude in modes:
-        out += amplitude * (real_harmonic(n, m, u) - real_harmonic(n, m, fovea)[0])
+        out += amplitude * (_harmonic(n, m, *polar) - _harmonic(n, m, *fovea)[0])
     return out
 
 
