@@ -89,9 +89,24 @@ def annotate_oct(spec: AnnotatorSpec, truth, oct_cloud: OctCloud, rng: np.random
     image = oct_cloud.cscan.truth.world_to_image
     oct_view = _view(oct_cloud.points, lambda w: to_zup(image(w)), UP, spec.depth_oct)
     in_oct = oct_view.to_cloud(np.vstack([truth.fovea, truth.onh, truth.fiducials]))
+    _check_imaged(in_oct, oct_cloud)
     landmarks = _landmarks(spec, oct_view, in_oct[:2], geo, rng)
     fiducials = _fiducials(spec, oct_view, in_oct[2:], geo, rng)
     return SurfaceCloud(oct_cloud.points, Landmarks(*landmarks), fiducials)
+
+
+def _check_imaged(in_oct: np.ndarray, oct_cloud: OctCloud) -> None:
+    """ConfigurationError naming the landmarks and fiducials (rows fovea, ONH, fiducials...)
+    the diagnostic OCT does not show (outside its field: no A-scan passes them)."""
+    lost = np.flatnonzero(~np.all(np.isfinite(in_oct), axis=1))
+    if len(lost):
+        names = [("fovea", "ONH")[i] if i < 2 else f"fiducial {i - 2}" for i in lost]
+        du, _, dw = oct_cloud.cscan.voxel_size
+        U, _, W = oct_cloud.cscan.volume.shape
+        raise ConfigurationError(
+            f"annotator: expected the fovea, the ONH and every fiducial inside the diagnostic "
+            f"OCT's field ({U * du * 1e3:.1f} x {W * dw * 1e3:.1f} mm), got "
+            f"{', '.join(names)} outside it; widen oct.field_mm")
 
 
 def annotate_iioct(spec: AnnotatorSpec, truth, target: IioctCloud, reference: IioctCloud,

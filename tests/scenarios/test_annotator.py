@@ -343,3 +343,15 @@ def test_fitted_models_on_an_acquisition():
     errors = _check_on(_acquire("dense_grid"),
                        dict(fovea="pit", onh="boundary", fiducials="fitted"), 400e-6)
     assert (errors < 40e-6).all()          # a few µm to tens: the lines average the clicks
+
+
+def test_a_landmark_outside_the_oct_field_is_a_clear_error():
+    from scenarios.registration.annotator import _check_imaged
+
+    cloud = SimpleNamespace(cscan=SimpleNamespace(voxel_size=np.array([12e-6, 3e-6, 47e-6]),
+                                                  volume=np.zeros((500, 2, 128))))
+    shown = np.zeros((5, 3))
+    _check_imaged(shown, cloud)                                   # all inside: no error
+    shown[[1, 3]] = np.nan
+    with pytest.raises(ConfigurationError, match=r"6\.0 x 6\.0 mm\), got ONH, fiducial 1 out"):
+        _check_imaged(shown, cloud)
