@@ -131,7 +131,8 @@ def _run_table(f: dict) -> Table:
 def _targeting_table(f: dict) -> Table:
     t = Table(title=f"{f['scenario']['name']}: targeting error {f['targeting_error_um']:.1f} µm"
                     f" (true TRE {f['tre_um']:.1f} µm)")
-    for c in ("site", "3-D (µm)", "lateral (µm)", "axial (µm)", "margin (µm)", "touched"):
+    for c in ("site", "3-D (µm)", "lateral (µm)", "axial (µm)", "least margin (µm)",
+              "touched"):
         t.add_column(c, justify="left" if c == "site" else "right")
     for r in f["sites"]:
         t.add_row(r["name"], f"{r['error_um']:.1f}", f"{r['lateral_um']:.1f}",

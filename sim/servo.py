@@ -22,7 +22,8 @@ class ServoResult:
     [m] to the target; truth_position (3,) the exact tip after settling and truth_error [m];
     time [s] when the loop stopped; iterations of the control loop; track: the exact tip's
     positions and directions (K, 3) each at every control iteration and after settling (the
-    path the instrument really took: its clearance is judged on it)."""
+    path the instrument really took: its clearance is judged on it); q_motor (n,) the motor
+    positions after settling (where a following move starts)."""
 
     q: np.ndarray
     q_read: np.ndarray
@@ -33,6 +34,7 @@ class ServoResult:
     time: float
     iterations: int
     track: tuple[np.ndarray, np.ndarray] | None = None
+    q_motor: np.ndarray | None = None
 
 
 def servo_to(rig: Rig, target, rng: np.random.Generator, q0=None, gain: float = 2.0,
@@ -89,7 +91,7 @@ def _settle(rig, data, rng, q_cmd, stop, settle, error) -> ServoResult:
     truth = track[0][-1]
     return ServoResult(links[-1], _read(rig, err, q, rng), x,
                        float(np.linalg.norm(x_d - x)), truth,
-                       float(np.linalg.norm(x_d - truth)), t_stop, iterations, track)
+                       float(np.linalg.norm(x_d - truth)), t_stop, iterations, track, q)
 
 
 def _read(rig: Rig, err: DrawnRobotError | None, q_motor: np.ndarray, rng) -> np.ndarray:

@@ -23,13 +23,13 @@ from sim.calibration.scene import CalibScene, build_calibration_scene, encoder_t
 from sim.calibration.truth import TipTruth
 from sim.frames import apply as _apply
 
-from ..seeds import streams
+from ..seeds import DOMAINS, streams
 from .annotator import click
 from .evaluation import true_tip
 from .specs import BandSpec, CalibrationSpecs
 
 STREAMS = ("motion", "plan", "annotate", "pick")
-STREAM_DOMAIN = 1       # calibration streams, apart from the registration runs' of one seed
+STREAM_DOMAIN = DOMAINS["calibration"]    # apart from the registration runs' of one seed
 RETRACT = 0.6e-3        # [m] the base position: tip this far outside the field on the entry side
 
 

@@ -23,7 +23,7 @@ from sim.robots import REALISTIC_ERRORS, RobotError
 from sim.trajectories import SPACINGS
 
 from ..errors import ConfigurationError
-from ..seeds import streams
+from ..seeds import DOMAINS, streams
 from .annotator_spec import AnnotatorSpec
 from .methods import BUILTIN, MethodSpec, method_spec
 from .paths import is_line_path, read_waypoints
@@ -31,7 +31,7 @@ from .schema import CpdSection, IcpSection, PipelineSection, Scenario
 from .worlds import world_value
 
 UM, MM = 1e-6, 1e-3
-EYE_DOMAIN = 2          # the eye's draws apart from the acquisition's streams
+EYE_DOMAIN = DOMAINS["eye"]     # the eye's draws apart from the acquisition's streams
 PER_UM2 = 1e12          # [m^-2] per µm^-2
 
 

@@ -9,10 +9,15 @@ The sources and the keys that switch each off (``SOURCES``):
   (``targeting.registration = "exact"``: an evaluation oracle, never a pipeline input);
 - annotation and picking: the landmarks, fiducials and site picks exact (the pick still snaps
   to the OCT's A-scan grid and its segmented surface);
-- kinematics and calibration: an exact robot (no calibration error, compliance, backlash or
-  encoder noise);
+- kinematics and calibration: an exact robot model (no calibration error, compliance or
+  backlash; the rig's own encoders stay: SHER's 1 µm steps and 0.1 µm noise);
 - eye motion: a fixed eye (no turning under the trocar, no heartbeat or breathing);
-- eye deformation: no change of the eye between the diagnostic OCT and surgery.
+- eye deformation: no change of the eye between the diagnostic OCT and surgery;
+- the last row switches every one of these off at once in the ideal world (its own OCT field,
+  10 mm, and the RCM robot kinematic): what is left is the pick's quantisation on the A-scan
+  grid and the servo's tolerance.
+
+Only runs that finished "ok" enter the figures; the "not ok" column counts the others.
 """
 
 from __future__ import annotations
@@ -51,7 +56,8 @@ def switched_off(scn, source: str) -> dict:
     if source == ALL:
         return {}
     if source == NONE:
-        return {"world": "ideal", "targeting.registration": "exact"} | _EXACT_PICKS
+        every = {k: v for s in SOURCES for k, v in switched_off(scn, s).items()}
+        return {"world": "ideal"} | every
     keys = SOURCES[source]
     if keys is None:
         preset = scn.eye.preset
@@ -94,19 +100,19 @@ def budget_markdown(rows: list[dict]) -> str:
         mine = [r for r in rows if r["file"] == stem]
         base = _by_seed(mine, ALL)
         parts += [f"## {stem} ({mine[0]['eye']})", "",
-                  "| switched off | targeting error (µm) | lateral | |axial| | true TRE | "
-                  "least margin | touched | adds (µm) | quadrature share (µm) |",
-                  "|---|---|---|---|---|---|---|---|---|"]
+                  "| switched off | targeting error (µm) | lateral | abs. axial | true TRE | "
+                  "least margin | touched | not ok | adds (µm) | quadrature share (µm) |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
         for source in dict.fromkeys(r["source_off"] for r in mine):
-            here = [r for r in mine if r["source_off"] == source]
+            everyone = [r for r in mine if r["source_off"] == source]
+            here = [r for r in everyone if r.get("status") == "ok"]
             cells = [mean_ci_text([r.get(f) for r in here]) for f in FIGURES[:4]]
-            least = min((number(r.get("min_margin_um")) for r in here), default=float("nan"))
-            touched = sum(int(number(r.get("n_touched")) or 0) for r in here
-                          if np.isfinite(number(r.get("n_touched"))))
+            least = [m for m in (number(r.get("min_margin_um")) for r in here) if np.isfinite(m)]
+            touched = int(np.nansum([number(r.get("n_touched")) for r in here]))
             adds, share = _adds(base, _by_seed(mine, source)) if source != ALL else ("", "")
-            least = f"{least:.0f}" if np.isfinite(least) else "n/a"
+            least = f"{min(least):.0f}" if least else "n/a"
             parts.append(f"| {source} | " + " | ".join(cells) + f" | {least} | {touched} | "
-                         f"{adds} | {share} |")
+                         f"{len(everyone) - len(here)} | {adds} | {share} |")
         parts.append("")
     return "\n".join(parts)
 

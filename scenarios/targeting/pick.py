@@ -16,6 +16,8 @@ from scipy.spatial import cKDTree
 
 from ..errors import ConfigurationError
 
+SNAP_PITCHES = 2.0          # a click snaps at most this many A-scan diagonals to a surface
+
 
 @dataclass(frozen=True)
 class Picks:
@@ -47,6 +49,12 @@ def pick(oct_cloud, scale: np.ndarray, shown: np.ndarray, rng: np.random.Generat
     clicks = shown[:, [0, 2]] + rng.normal(0.0, noise, (len(shown), 2))
     du, _, dw = oct_cloud.cscan.voxel_size
     lateral = oct_cloud.pixels[:, [0, 2]] * np.array([du, dw])
-    _, index = cKDTree(lateral).query(clicks)
+    snap, index = cKDTree(lateral).query(clicks)
+    far = np.flatnonzero(snap > SNAP_PITCHES * np.hypot(du, dw))
+    if len(far):
+        raise ConfigurationError(f"targeting.sites: site(s) {far.tolist()} clicked "
+                                 f"{snap[far].max() * 1e6:.0f} µm from the nearest A-scan with "
+                                 f"a segmented surface (none segmented there); expected sites "
+                                 f"on the imaged retina")
     pixels, points = oct_cloud.pixels[index], oct_cloud.points[index] * np.asarray(scale)
     return Picks(index, pixels, points, clicks)

@@ -45,7 +45,7 @@ def _servo(scene, aim, pre, spec, rng, robot_error) -> Reach:
     options = dict(gain=spec.servo_gain, tolerance=spec.servo_tolerance,
                    max_speed=spec.speed, robot_error=robot_error)
     first = servo_to(scene.rig, pre, rng, settle=0.0, **options)
-    last = servo_to(scene.rig, aim, rng, q0=first.q, settle=spec.settle, **options)
+    last = servo_to(scene.rig, aim, rng, q0=first.q_motor, settle=spec.settle, **options)
     positions = np.vstack([first.track[0], last.track[0]])
     directions = np.vstack([first.track[1], last.track[1]])
     return Reach(positions, directions, last.position, first.time + last.time + spec.settle)

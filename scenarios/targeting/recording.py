@@ -1,6 +1,7 @@
 """What a targeting run adds to its registration's recording (``scenarios.record``): each
-site's approach as the tip really took it, the intended tip positions, where the robot was
-sent and where the tips stopped (world, the eye at rest), and a summary."""
+site's approach as the tip really took it, the intended tip positions and where the tips
+stopped (world, the eye at rest), where the robot was sent (its measured frame), and a
+summary."""
 
 from __future__ import annotations
 

@@ -21,7 +21,8 @@ from ..registration.acquire import STREAMS as SCAN_STREAMS
 from ..registration.acquire import Acquirer, draw_robot_error, eye_motion
 from ..registration.evaluation import carried, in_frame, true_positions
 from ..registration.runner import RunOutput, run
-from ..seeds import streams
+from ..registration.specs import resolve as resolve_registration
+from ..seeds import DOMAINS, streams
 from .aim import Aims, aims_of, instrument_axes
 from .evaluate import mapping_errors, site_row, summary
 from .pick import Picks, displayed, pick
@@ -32,7 +33,7 @@ from .specs import resolve
 
 UM, MM = 1e-6, 1e-3
 STREAMS = ("pick", "reach", "physio")
-DOMAIN = 2                        # the targeting runs' streams, apart from the registration's
+DOMAIN = DOMAINS["targeting"]    # the targeting runs' streams, apart from the registration's
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,12 +57,14 @@ def run_targeting(scn, acquirer: Acquirer | None = None, recorder=None,
                   progress=lambda msg: None) -> TargetingOutput:
     """Register, then pick, map, reach and judge every site of ``scn.targeting``."""
     acquirer, recorder = acquirer or Acquirer(), recorder or NullRecorder()
+    spec = resolve(scn)
+    sites, specs = sites_of(spec), resolve_registration(scn)
+    _check_robot(acquirer.scene(specs))                      # before any simulation
+    _check_sites(sites, specs.oct.field)
     reg = run(scn, acquirer, recorder)
-    spec, ctx = resolve(scn), reg.context
+    ctx = reg.context
     scene = acquirer.scene(ctx.specs)
-    _check_robot(scene)
     rngs = streams(scn.seed, STREAMS, domain=DOMAIN)
-    sites = sites_of(spec)
     truth = _truth(sites, ctx, scene)                                   # evaluation only
     picks = pick(ctx.oct_cloud, ctx.scale, truth.shown, rngs["pick"], spec.pick_noise)
     drawn = draw_robot_error(ctx.specs.motion.error, scene.rig,
@@ -104,6 +107,17 @@ def _truth(sites: Sites, ctx, scene) -> _Truth:
     axes = _true_axes(scene, surgery)
     return _Truth(diagnosis, surgery, displayed(ctx.oct_cloud.cscan, diagnosis), axes,
                   intended(surgery, axes, sites.standoff))
+
+
+def _check_sites(sites: Sites, field: float) -> None:
+    """ConfigurationError for sites outside the diagnostic OCT's field (``field`` [m] wide at
+    the fovea), before anything is simulated."""
+    out = [n for n, xy in zip(sites.names, sites.xy) if np.abs(xy).max() > field / 2]
+    if out:
+        raise ConfigurationError(f"targeting.sites: expected sites within the diagnostic OCT's "
+                                 f"field (|x|, |y| <= {field / 2e-3:.2f} mm about the fovea, "
+                                 f"oct.field_mm = {field * 1e3:.1f}), got {', '.join(out)} "
+                                 f"outside it")
 
 
 def _check_robot(scene) -> None:

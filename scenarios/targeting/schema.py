@@ -57,8 +57,8 @@ class TargetingSection(Strict):
     # seed 001's servo law (SHER): q_dot = gain J+ (x_d - x) until |x_d - x| < tolerance
     servo_gain: float = Field(2.0, gt=0.0, le=100.0)
     servo_tolerance_um: float = Field(1.0, gt=0.0, le=100.0)
-    settle_s: float = Field(0.2, ge=0.0, le=10.0)          # held at the site before judging
-    record_hz: count(10, 10000) = 200                      # tip samples for the clearance
+    settle_s: float = Field(0.2, ge=0.0, le=10.0)          # SHER: held at the site, then judged
+    record_hz: count(10, 10000) = 200      # RCM robot: tip samples of its path (clearance)
 
 
 class TargetingScenario(Scenario):

@@ -150,6 +150,39 @@ def test_a_reach_into_the_retina_is_a_touch(scene):
     assert s["site_mapping_error_um"] == pytest.approx(2.0)
 
 
+def test_a_click_over_no_segmented_surface_is_refused():
+    cloud = _cloud()
+    keep = cloud.pixels[:, 0] < 5                                  # no surface for u >= 5
+    holed = SimpleNamespace(pixels=cloud.pixels[keep], points=cloud.points[keep],
+                            cscan=cloud.cscan)
+    pick(holed, np.ones(3), np.array([[40e-6, 0.0, 200e-6]]), np.random.default_rng(0), 0.0)
+    with pytest.raises(ScenarioError, match=r"site\(s\) \[0\] clicked 4\d\d µm"):
+        pick(holed, np.ones(3), np.array([[90e-6 + 400e-6, 0.0, 0.0]]),
+             np.random.default_rng(0), 0.0)
+
+
+def test_the_targeting_streams_are_apart_from_every_other_kind():
+    from scenarios.seeds import DOMAINS, streams
+    from scenarios.targeting.runner import DOMAIN, STREAMS
+
+    assert len(set(DOMAINS.values())) == len(DOMAINS) and DOMAIN == DOMAINS["targeting"]
+    draws = {streams(7, STREAMS, domain=DOMAIN)["pick"].random()}
+    for d in (None, *DOMAINS.values()):
+        if d != DOMAIN:
+            draws |= {g.random() for g in streams(7, ("a", "b", "c"), domain=d).values()}
+    assert len(draws) == 1 + 3 * len(DOMAINS)
+
+
+def test_sites_outside_the_oct_field_are_refused_before_anything_runs(monkeypatch):
+    from scenarios.targeting import runner
+
+    monkeypatch.setattr(runner, "run", lambda *a, **k: pytest.fail("the registration ran"))
+    scn = parse(_data(sites=[{"name": "in", "x_mm": 1.0, "y_mm": 0.0},
+                             {"name": "edge", "x_mm": 0.0, "y_mm": -5.5}]) | {"world": "ideal"})
+    with pytest.raises(ScenarioError, match=r"\|y\| <= 5\.00 mm.*got edge outside"):
+        runner.run_targeting(scn)
+
+
 def test_the_budget_switches_each_source_off_and_only_that():
     scn = load(TARGETING_FILES / "porcine.toml")
     runs = budget.plan_budget([("porcine", scn)], [0, 1])
@@ -163,6 +196,9 @@ def test_the_budget_switches_each_source_off_and_only_that():
     assert by["eye deformation"].eye.rigid_shell is True
     assert by["kinematics and calibration"].robot.error is False
     assert by[budget.NONE].world == "ideal"
+    every = budget.switched_off(scn, budget.NONE)
+    for source in budget.SOURCES:
+        assert budget.switched_off(scn, source).items() <= every.items()
 
 
 def test_the_budget_table_pairs_the_seeds():
@@ -175,3 +211,9 @@ def test_the_budget_table_pairs_the_seeds():
     # adds: (40 + 50) / 2 = 45, 95 % CI t(1) 12.71 x 5 = 63.5; quadrature:
     # sqrt((100² + 130²) / 2 - (60² + 80²) / 2) = sqrt(8450) = 91.9
     assert "| +45.0 ± 63.5 | 91.9 |" in line and "| 70.0 ± 127.1 |" in line
+    table = [t for t in text.splitlines() if t.startswith("|")]
+    assert len({t.count("|") for t in table}) == 1            # one cell count: a table
+    failed = rows + [rows[0] | {"seed": 2, "status": "failed: x", "targeting_error_um": 1e4}]
+    line = next(t for t in budget.budget_markdown(failed).splitlines()
+                if t.startswith("| all sources"))
+    assert "| 115.0 ±" in line and "| 1 |" in line            # not ok: counted, not averaged

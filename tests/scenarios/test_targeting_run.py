@@ -57,8 +57,8 @@ def _check_recording(path: Path, names: list[str]) -> None:
     assert {"/world/targeting/stopped", "/world/targeting/intended", "/clouds/iioct"} <= entities
 
 
-def _small(world: str, **targeting):
-    scn = load(TARGETING_FILES / "model_eye.toml")
+def _small(world: str, stem: str = "model_eye", **targeting):
+    scn = load(TARGETING_FILES / f"{stem}.toml")
     return with_values(scn, {"world": world, "targeting.sites": ONE_SITE,
                              **{f"targeting.{k}": v for k, v in targeting.items()}})
 
@@ -86,14 +86,20 @@ def test_an_exact_map_leaves_the_pick_and_the_same_seed_gives_the_same_run():
 
 
 def test_budget_rows_run_and_make_a_table(tmp_path: Path):
-    scn = _small("realistic")
-    runs = [r for r in budget.plan_budget([("model_eye", scn)], [0])
+    """The porcine eye (robot error, a mobile eye, deformation): the exact map sends each pick
+    to where its voxel truly is, in the robot's measured frame at the scan's mean eye pose, so
+    its error from the site's true place there is the pick's own."""
+    scn = _small("realistic", "porcine")
+    runs = [r for r in budget.plan_budget([("porcine", scn)], [0])
             if r.labels["source_off"] in (budget.ALL, "registration")]
     rows = budget.run_budget(runs, tmp_path)
     assert [r["status"] for r in rows] == ["ok", "ok"]
     by = {r["source_off"]: r for r in rows}
     assert by["registration"]["targeting_error_um"] < by[budget.ALL]["targeting_error_um"]
     assert by["registration"]["tre_um"] == by[budget.ALL]["tre_um"]       # same registration
+    exact = json.loads((tmp_path / rows[1]["run"] / "result.json").read_text())["sites"]
+    for r in exact:
+        assert r["mapping_error_um"] == pytest.approx(r["pick_error_um"], abs=2.0)
     budget.write_budget_report(tmp_path, rows)
     assert "| registration |" in (tmp_path / "budget.md").read_text()
     assert (tmp_path / "budget.png").exists() and (tmp_path / "budget.csv").exists()
