@@ -62,7 +62,9 @@ def _cell(r: dict, key: str | None) -> str:
 
 def targets_png(output, out: Path) -> Path:
     """Each site's B-scan crop (the slow-axis index of its pick) with the pick (cyan), the
-    intended tip position (green) and the stopped tip (red) displayed where the OCT shows them."""
+    intended tip position (green) and the stopped tip (red) displayed where the OCT shows them;
+    the title gives the part of the error across the B-scan's plane (along W), which the
+    picture cannot show."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -90,6 +92,13 @@ def targets_png(output, out: Path) -> Path:
     return atomic_write(out, buf.getvalue())
 
 
+def _slow_axis(cscan, voxel) -> np.ndarray:
+    """(3,) unit world direction of the OCT's slow axis (W: across the B-scans) at a voxel."""
+    p = np.array([voxel, np.add(voxel, (0, 0, 1))], dtype=float) * cscan.voxel_size
+    a, b = cscan.truth.image_to_world(p)
+    return (b - a) / np.linalg.norm(b - a)
+
+
 def _panel(ax, cscan, output, i: int, target: np.ndarray, tip: np.ndarray) -> None:
     du, dv, _ = cscan.voxel_size
     u, v, w = output.picks.pixels[i]
@@ -105,7 +114,9 @@ def _panel(ax, cscan, output, i: int, target: np.ndarray, tip: np.ndarray) -> No
             ax.plot(p[0] * 1e3, p[1] * 1e3, style, mfc="none", ms=9, mew=1.5,
                     color="lime" if style == "o" else "red", label=label)
     r = output.figures["sites"][i]
-    ax.set_title(f"{r['name']}: {r['error_um']:.0f} µm (B-scan {w})", fontsize=9)
+    across = abs((output.tips[i] - output.targets[i]) @ _slow_axis(cscan, (u, v, w))) * 1e6
+    ax.set_title(f"{r['name']}: {r['error_um']:.0f} µm, {across:.0f} across the B-scan "
+                 f"({w})", fontsize=9)
     ax.set_xlabel("U (mm)", fontsize=8)
     ax.set_ylabel("depth V (mm)", fontsize=8)
     ax.tick_params(labelsize=7)
