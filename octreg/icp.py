@@ -34,6 +34,7 @@ import open3d as o3d
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
+from ._workers import query_workers
 from .errors import ConfigurationError, DegenerateFitError, RegistrationFailedError
 from .validation import (
     as_choice,
@@ -278,7 +279,8 @@ def _subsample(points: np.ndarray, n_max: int | None) -> np.ndarray:
 
 def _correspondences(moved: np.ndarray, target: _Target, distance: float):
     """Nearest target index within ``distance`` for each moved source point; (mask, idx, d)."""
-    d, idx = target.tree.query(moved, k=1, distance_upper_bound=distance, workers=-1)
+    d, idx = target.tree.query(moved, k=1, distance_upper_bound=distance,
+                               workers=query_workers())
     ok = np.isfinite(d)
     return ok, idx[ok], d[ok]
 

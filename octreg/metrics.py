@@ -12,6 +12,7 @@ import math
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ._workers import query_workers
 from .errors import ConfigurationError, InvalidCloudError, TooFewPointsError
 from .validation import as_points, as_positive, as_transform, transform_points
 
@@ -47,7 +48,7 @@ def nearest_distances(a, b) -> np.ndarray:
     """For every point of a (N, 3), the distance to its nearest neighbour in b [m], (N,)."""
     a = as_points(a, "nearest_distances a")
     b = as_points(b, "nearest_distances b")
-    return _tree(b).query(a, k=1, workers=-1)[0]
+    return _tree(b).query(a, k=1, workers=query_workers())[0]
 
 
 def _tree(points: np.ndarray) -> cKDTree:
@@ -69,8 +70,8 @@ def chamfer_distance(a, b, crop_radius=None, axis_xy=None, cell: float = COVERAG
     as_positive(cell, "cell", "a finite cell side > 0 [m]")
     if crop_radius is not None:
         a, b = crop_to_cylinder(a, b, crop_radius, axis_xy, cell)
-    d_ab = _tree(b).query(a, k=1, workers=-1)[0]
-    d_ba = _tree(a).query(b, k=1, workers=-1)[0]
+    d_ab = _tree(b).query(a, k=1, workers=query_workers())[0]
+    d_ba = _tree(a).query(b, k=1, workers=query_workers())[0]
     return float(0.5 * d_ab.mean() + 0.5 * d_ba.mean())       # eq. 8
 
 
