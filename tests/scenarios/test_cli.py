@@ -52,7 +52,10 @@ def test_validate_reports_every_problem(tmp_path: Path):
 
 
 def test_run_writes_result(tmp_path: Path):
-    out = _run("run", str(SCENARIO), "--out", str(tmp_path / "r"))
+    # the path acquired as designed and judged on its own cloud: no dense T1 scan (the sweep's
+    # tests run that one)
+    out = _run("run", str(SCENARIO), "--out", str(tmp_path / "r"), "--set",
+               'trajectory.source="acquired"', "--set", 'evaluation.reference="trajectory"')
     assert out.returncode == 0, out.stderr[-2000:]
     data = json.loads((tmp_path / "r" / "result.json").read_text())
     assert data["scenario"]["name"] == "model_eye T2 S3" and data["cd_um"] > 0

@@ -63,21 +63,27 @@ def _small(world: str, stem: str = "model_eye", **targeting):
                              **{f"targeting.{k}": v for k, v in targeting.items()}})
 
 
-def test_an_exact_robot_stops_where_the_registration_sent_it():
+@pytest.fixture(scope="module")
+def ideal_acquirer():
+    """One Acquirer for the ideal-world runs below (their acquisitions are the same)."""
+    return Acquirer()
+
+
+def test_an_exact_robot_stops_where_the_registration_sent_it(ideal_acquirer):
     """Ideal world (exact SHER): the tip's error is the registration's error at the site,
     measured independently (the mapped pick against the site's true place)."""
-    out = run_targeting(_small("ideal"))
+    out = run_targeting(_small("ideal"), ideal_acquirer)
     for r in out.figures["sites"]:
         assert r["servo_residual_um"] < 1.0
         assert r["error_um"] == pytest.approx(r["mapping_error_um"], abs=3.0)
         assert r["error_um"] > 5.0                      # a registration is never exact
 
 
-def test_an_exact_map_leaves_the_pick_and_the_same_seed_gives_the_same_run():
+def test_an_exact_map_leaves_the_pick_and_the_same_seed_gives_the_same_run(ideal_acquirer):
     """With the truth's map, zero pick noise and an exact robot the error is the pick's:
-    the snapped A-scan's true place against the site."""
+    the snapped A-scan's true place against the site; a fresh Acquirer gives the same run."""
     scn = _small("ideal", registration="exact", pick_noise_um=0.0)
-    a, b = run_targeting(scn), run_targeting(scn, Acquirer())
+    a, b = run_targeting(scn, ideal_acquirer), run_targeting(scn, Acquirer())
     for r in a.figures["sites"]:
         assert r["error_um"] == pytest.approx(r["pick_error_um"], abs=3.0)
         assert r["pick_error_um"] < 60.0                # half a B-scan spacing and a pixel
