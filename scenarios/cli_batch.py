@@ -14,7 +14,9 @@ from .cli_common import (
     BACKEND,
     DESIGNS,
     EYES,
+    OVERWRITE,
     RESUME,
+    SETS,
     WORKERS,
     app,
     backend_of,
@@ -22,6 +24,7 @@ from .cli_common import (
     rerun_mode,
     run_batch,
     scenario_of,
+    seeds_option,
     summary,
     sweep_filter,
     with_progress,
@@ -40,12 +43,10 @@ def sweep(trajectory: str = typer.Option("T1,T2", help="Trajectories, comma-sepa
                                                "Table 1 gives mean ± 95 % CI."),
           rerun: str = typer.Option("off", help="Rerun recordings: save, spawn or off."),
           world: str = typer.Option(None, help="realistic or ideal (default: the files')."),
-          set_: list[str] = typer.Option([], "--set", help="KEY=VALUE for every run "
-                                                          "(repeatable)."),
+          set_: list[str] = SETS,
           workers: int = WORKERS, backend: str = BACKEND, address: str = ADDRESS,
           resume: bool = RESUME,
-          overwrite: bool = typer.Option(False, help="Replace the results of run folders that "
-                                                       "already hold some.")):
+          overwrite: bool = OVERWRITE):
     """Seed 000's Table 1: T1/T2 x S1-S3 x CC off/on x both eyes, then report.md."""
     from .registration.report import write_report
     from .registration.sweep import parse_seeds, plan_runs
@@ -76,8 +77,7 @@ def study(scenario: Path = typer.Option(..., help="The scenario file to study.")
           out: Path = typer.Option(Path("runs/study"), help="Output folder."),
           workers: int = WORKERS, backend: str = BACKEND, address: str = ADDRESS,
           resume: bool = RESUME,
-          overwrite: bool = typer.Option(False, help="Replace the results of run folders that "
-                                                       "already hold some.")):
+          overwrite: bool = OVERWRITE):
     """One scenario, one key varied over values (and seeds): study.csv, study.md, study.png
     (e.g. seed 001's target error against the number of calibration points)."""
     from .overrides import parse_assignment
@@ -104,8 +104,7 @@ def ablation(file: Path = typer.Argument(..., help="A registration scenario TOML
              out: Path = typer.Option(Path("runs/ablation"), help="Output folder."),
              workers: int = WORKERS, backend: str = BACKEND, address: str = ADDRESS,
              resume: bool = RESUME,
-             overwrite: bool = typer.Option(False, help="Replace the results of run folders "
-                                                          "that already hold some.")):
+             overwrite: bool = OVERWRITE):
     """The scenario in the ideal world, with each realistic effect alone, and in the
     realistic world: ablation.csv and ablation.md (true TRE, MFME, CD and its floor)."""
     from .registration.ablation import plan_ablation, run_ablation, write_ablation_report
@@ -129,14 +128,12 @@ def leaderboard(methods: str = typer.Option(
                 trajectory: str = typer.Option("T1,T2", help="Trajectories, comma-separated."),
                 spacing: str = typer.Option("S1,S2,S3", help="Spacings, comma-separated."),
                 eye: str = typer.Option(",".join(EYES), help="Eyes, comma-separated."),
-                seeds: str = typer.Option("1", help="N (seeds 0..N-1) or a list 0,1,2."),
-                set_: list[str] = typer.Option([], "--set", help="KEY=VALUE for every run "
-                                                                "(repeatable)."),
+                seeds: str = seeds_option("1"),
+                set_: list[str] = SETS,
                 out: Path = typer.Option(Path("runs/leaderboard"), help="Output folder."),
                 workers: int = WORKERS, backend: str = BACKEND, address: str = ADDRESS,
                 resume: bool = RESUME,
-                overwrite: bool = typer.Option(False, help="Replace the results of run "
-                                                           "folders that already hold some.")):
+                overwrite: bool = OVERWRITE):
     """Every method over Table 1's configurations, on the same acquisitions: leaderboard.csv,
     leaderboard.md (true TRE, MFME, CD and its floor, time; 95 % CI over seeds) and
     leaderboard.png."""
@@ -162,14 +159,12 @@ def trajectories(scenario: Path = typer.Option(
                  designs: str = typer.Option(",".join(DESIGNS), help="NAME:SPACING items, "
                                              "comma-separated: T1, T2, T3, R1 or a CSV path, "
                                              "at S1, S2 or S3."),
-                 seeds: str = typer.Option("3", help="N (seeds 0..N-1) or a list 0,1,2."),
-                 set_: list[str] = typer.Option([], "--set", help="KEY=VALUE for every run "
-                                                                 "(repeatable)."),
+                 seeds: str = seeds_option("3"),
+                 set_: list[str] = SETS,
                  out: Path = typer.Option(Path("runs/trajectories"), help="Output folder."),
                  workers: int = WORKERS, backend: str = BACKEND, address: str = ADDRESS,
                  resume: bool = RESUME,
-                 overwrite: bool = typer.Option(False, help="Replace the results of run "
-                                                            "folders that already hold some.")):
+                 overwrite: bool = OVERWRITE):
     """Acquisition time against true TRE for the scan designs, over seeds: designs.csv,
     designs.md and designs.png."""
     from .registration.designs import parse_designs, plan_designs, run_designs, write_designs_report
@@ -185,14 +180,12 @@ def trajectories(scenario: Path = typer.Option(
 @app.command()
 def budget(files: list[Path] = typer.Argument(None, help="Targeting scenario files (default: "
                                                          "the shipped ones, both eyes)."),
-           seeds: str = typer.Option("3", help="N (seeds 0..N-1) or a list 0,1,2."),
-           set_: list[str] = typer.Option([], "--set", help="KEY=VALUE for every run "
-                                                           "(repeatable)."),
+           seeds: str = seeds_option("3"),
+           set_: list[str] = SETS,
            out: Path = typer.Option(Path("runs/budget"), help="Output folder."),
            workers: int = WORKERS, backend: str = BACKEND, address: str = ADDRESS,
            resume: bool = RESUME,
-           overwrite: bool = typer.Option(False, help="Replace the results of run folders "
-                                                      "that already hold some.")):
+           overwrite: bool = OVERWRITE):
     """The error budget of targeting: each file with every error source, with each switched
     off in turn, and with all off, over seeds: budget.csv, budget.md and budget.png."""
     from .registration.sweep import parse_seeds
@@ -225,8 +218,7 @@ def fig8(alpha: str = typer.Option("2,0.0003,0.00005", help="CPD alphas per µm�
                                                          "(repeatable)."),
          seed: int = typer.Option(None, help="Override every scenario's seed."),
          out: Path = typer.Option(Path("runs/fig8"), help="Output folder."),
-         overwrite: bool = typer.Option(False, help="Replace the results of run folders that "
-                                                      "already hold some.")):
+         overwrite: bool = OVERWRITE):
     """Seed 000's Fig. 8: nonrigid CPD over alpha beside CC + ICP; alpha.md and a slice
     through the fovea per run."""
     from .overrides import parse_assignment

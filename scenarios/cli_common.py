@@ -41,6 +41,14 @@ ADDRESS = typer.Option(None, help="An existing Ray cluster for --backend ray (e.
                                   "mounts at the same path.")
 RESUME = typer.Option(False, help="Skip runs whose folders hold a record of the same scenario "
                                   "and seed (runs whose worker died are run again).")
+OVERWRITE = typer.Option(False, help="Replace the results of run folders that already hold "
+                                     "some.")
+SETS = typer.Option([], "--set", help="KEY=VALUE for every run (repeatable).")
+
+
+def seeds_option(default: str):
+    """The --seeds option of a batch command, defaulting to ``default``."""
+    return typer.Option(default, help="N (seeds 0..N-1) or a list 0,1,2.")
 
 
 @app.callback()

@@ -21,7 +21,7 @@ from ..errors import ConfigurationError
 from ..io import write_text
 from ..overrides import with_values
 from .execute import executor
-from .montecarlo import mean_ci_text, number
+from .montecarlo import cell_stats, mean_ci_text, number
 from .sweep import acquisition_key
 
 DEFAULT_DESIGNS = ("T1:S1", "T1:S3", "T2:S3", "T3:S1", "T3:S2", "T3:S3", "R1:S2", "R1:S3")
@@ -72,8 +72,6 @@ def _by_design(rows: list[dict]) -> dict[str, list[dict]]:
     return out
 
 
-
-
 def write_designs_report(folder: Path, rows: list[dict]) -> Path:
     """designs.md and designs.png from the rows."""
     folder = Path(folder)
@@ -94,9 +92,9 @@ def write_designs_report(folder: Path, rows: list[dict]) -> Path:
 
 
 def _mean(rows: list[dict], key: str) -> float:
-    v = [number(r.get(key)) for r in rows]
-    v = [x for x in v if np.isfinite(x)]
-    return float(np.mean(v)) if v else float("inf")
+    """The mean of the finite ``key`` figures of the rows; inf for none (sorted last)."""
+    mean = cell_stats([r.get(key) for r in rows])[""]
+    return mean if np.isfinite(mean) else float("inf")
 
 
 def designs_png(by: dict[str, list[dict]], out: Path) -> Path:

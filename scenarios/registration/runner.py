@@ -94,9 +94,11 @@ class RunContext:
     surgery: "Surgery"
 
 
-def run(scn: Scenario, acquirer: Acquirer | None = None, recorder=None) -> RunOutput:
-    """Simulate and register one scenario."""
-    specs = resolve(scn)
+def run(scn: Scenario, acquirer: Acquirer | None = None, recorder=None,
+        specs=None) -> RunOutput:
+    """Simulate and register one scenario (``specs``: its ``resolve``d specs, if the caller
+    has them already)."""
+    specs = specs or resolve(scn)
     acquirer = acquirer or Acquirer()
     recorder = recorder or NullRecorder()
     t0 = time.perf_counter()

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .sites import intended, rcm_axes
+from .sites import intended, tool_axes
 
 
 @dataclass(frozen=True)
@@ -30,12 +30,9 @@ class Aims:
 def instrument_axes(scene, mapped: np.ndarray, kin=None) -> np.ndarray:
     """(K, 3) unit approach axes at the mapped points, as the rig knows them: from the RCM
     (RCM robot) or the probe's axis at home read through ``kin`` (SHER; None: exact)."""
-    if scene.rcm_world is not None:
-        return rcm_axes(mapped, scene.rcm_world)
     rig = scene.rig
-    home = np.array([rig.spec.home], dtype=float)
-    axis = rig.measured_tip(home, kin)[1][0]
-    return np.broadcast_to(axis / np.linalg.norm(axis), mapped.shape).copy()
+    return tool_axes(mapped, scene.rcm_world,
+                     lambda: rig.measured_tip(np.array([rig.spec.home], dtype=float), kin)[1][0])
 
 
 def aims_of(mapped: np.ndarray, axes: np.ndarray, standoff: np.ndarray,

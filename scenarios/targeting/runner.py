@@ -28,7 +28,7 @@ from .evaluate import mapping_errors, site_row, summary
 from .pick import Picks, displayed, pick
 from .reach import reach
 from .recording import record_targeting
-from .sites import Sites, at_diagnosis, at_surgery, intended, rcm_axes, sites_of
+from .sites import Sites, at_diagnosis, at_surgery, intended, sites_of, tool_axes
 from .specs import resolve
 
 UM, MM = 1e-6, 1e-3
@@ -59,11 +59,11 @@ def run_targeting(scn, acquirer: Acquirer | None = None, recorder=None,
     acquirer, recorder = acquirer or Acquirer(), recorder or NullRecorder()
     spec = resolve(scn)
     sites, specs = sites_of(spec), resolve_registration(scn)
-    _check_robot(acquirer.scene(specs))                      # before any simulation
+    scene = acquirer.scene(specs)
+    _check_robot(scene)                                      # before any simulation
     _check_sites(sites, specs.oct.field)
-    reg = run(scn, acquirer, recorder)
+    reg = run(scn, acquirer, recorder, specs)
     ctx = reg.context
-    scene = acquirer.scene(ctx.specs)
     rngs = streams(scn.seed, STREAMS, domain=DOMAIN)
     truth = _truth(sites, ctx, scene)                                   # evaluation only
     picks = pick(ctx.oct_cloud, ctx.scale, truth.shown, rngs["pick"], spec.pick_noise)
@@ -73,12 +73,15 @@ def run_targeting(scn, acquirer: Acquirer | None = None, recorder=None,
     aims = aims_of(mapped, instrument_axes(scene, mapped, None if drawn is None else drawn.kin),
                    sites.standoff, spec.approach)
     motion = eye_motion(scene, ctx.specs, rngs["physio"])
+    judged = _judged(truth, picks, aims, ctx)                          # evaluation only
     rows, tracks = [], []
     for k, name in enumerate(sites.names):
         progress(f"site {name} ({k + 1}/{len(sites.names)})")
         r = reach(scene, aims.aims[k], aims.pre[k], spec, rngs["reach"],
                   ctx.specs.motion.mode, drawn, motion)
-        rows.append(_row(sites, k, scene, r, truth, picks, aims, ctx))
+        rows.append(_row(sites, k, scene, r, truth, judged)
+                    | {"servo_residual_um": float(np.linalg.norm(r.measured - aims.aims[k]))
+                       / UM})
         tracks.append(r.positions)
     figures = reg.figures | summary(rows) | {"targeting_registration": spec.registration,
                                              "sites": rows}
@@ -143,24 +146,26 @@ def _mapped(mode: str, reg: RunOutput, picks: Picks, scene) -> np.ndarray:
 
 def _true_axes(scene, points: np.ndarray) -> np.ndarray:
     """(K, 3) the instrument's true axes at the sites: from the RCM, or the probe's at home."""
-    if scene.rcm_world is not None:
-        return rcm_axes(points, scene.rcm_world)
-    rig = scene.rig
-    axis = rig.true_tip(mujoco.MjData(scene.model), np.array([rig.spec.home]))[1][0]
-    return np.broadcast_to(axis, points.shape).copy()
+    rig, home = scene.rig, np.array([scene.rig.spec.home], dtype=float)
+    return tool_axes(points, scene.rcm_world,
+                     lambda: rig.true_tip(mujoco.MjData(scene.model), home)[1][0])
 
 
-def _row(sites: Sites, k: int, scene, r, truth: _Truth, picks: Picks, aims: Aims,
-         ctx) -> dict:
-    """Site k's table row: what it is, how it was reached (``evaluate.site_row``), how far
-    the pick's voxel truly is from the site, the map from the site's true place (the scan's
-    mean eye pose, the robot's measured frame) and the servo from its aim."""
-    picked = true_positions(ctx.oct_cloud.cscan, picks.pixels[k:k + 1])[0]
-    site = apply(ctx.surgery.T_moved, truth.surgery[k:k + 1])
+def _judged(truth: _Truth, picks: Picks, aims: Aims, ctx) -> tuple[np.ndarray, np.ndarray]:
+    """(pick errors, mapping errors) (K,) [m]: each pick's voxel, where it truly is, from the
+    site; each mapped pick from the site's true place (the scan's mean eye pose, the robot's
+    measured frame)."""
+    picked = true_positions(ctx.oct_cloud.cscan, picks.pixels)
+    sites = apply(ctx.surgery.T_moved, truth.surgery)
+    return (np.linalg.norm(picked - truth.diagnosis, axis=1),
+            mapping_errors(aims.mapped, sites, ctx.frame))
+
+
+def _row(sites: Sites, k: int, scene, r, truth: _Truth, judged) -> dict:
+    """Site k's table row: what it is, how it was reached (``evaluate.site_row``), and its
+    pick and mapping errors (``_judged``)."""
     return {"name": sites.names[k], "x_mm": float(sites.xy[k, 0]) / MM,
             "y_mm": float(sites.xy[k, 1]) / MM, "standoff_mm": float(sites.standoff[k]) / MM,
             **site_row(scene, r, truth.targets[k], truth.axes[k]),
-            "pick_error_um": float(np.linalg.norm(picked - truth.diagnosis[k])) / UM,
-            "mapping_error_um": float(mapping_errors(aims.mapped[k:k + 1], site,
-                                                     ctx.frame)[0]) / UM,
-            "servo_residual_um": float(np.linalg.norm(r.measured - aims.aims[k])) / UM}
+            "pick_error_um": float(judged[0][k]) / UM,
+            "mapping_error_um": float(judged[1][k]) / UM}

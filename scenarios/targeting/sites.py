@@ -51,3 +51,12 @@ def rcm_axes(points: np.ndarray, rcm: np.ndarray) -> np.ndarray:
     """(K, 3) unit axes from the RCM (3,) toward each point (K, 3): the RCM robot's tool line."""
     d = points - np.asarray(rcm, dtype=float)
     return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def tool_axes(points: np.ndarray, rcm: np.ndarray | None, home_axis) -> np.ndarray:
+    """(K, 3) the instrument's unit axes at the points: from the RCM (3,) if there is one,
+    else the probe's fixed axis ``home_axis`` (3,) (``home_axis()``: computed only then)."""
+    if rcm is not None:
+        return rcm_axes(points, rcm)
+    axis = np.asarray(home_axis(), dtype=float)
+    return np.broadcast_to(axis / np.linalg.norm(axis), points.shape).copy()
