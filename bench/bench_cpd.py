@@ -6,9 +6,10 @@ equations, written out below), pycpd and probreg, each in its own process, all i
 wall time, peak memory, and agreement (max |difference| of the transformed points) with the
 exact algorithm. Then the alpha sweep of Fig. 8 and the 4-NN transfer to the dense OCT cloud.
 One row runs the lateral-penalised variant (alpha_x = alpha_y = LATERAL_RATIO alpha_z) against
-the exact algorithm with the same per-axis alpha. Two diagnostic rows run eyesim with one E-step
-thread, and with the E-step's kernel through np.exp2 as before issue 15 (numpy has a SIMD
-float32 exp2 only for AVX-512; elsewhere it is scalar libm). Then the scaling past the dense
+the exact algorithm with the same per-axis alpha. Three diagnostic rows run eyesim with one
+E-step thread, with the E-step's kernel through np.exp2 as before issue 15 (numpy has a SIMD
+float32 exp2 only for AVX-512; elsewhere it is scalar libm), and without the interpolated
+E-step of the wide kernels (``octreg._cpd_chebyshev``). Then the scaling past the dense
 kernel's 4 096-node crossover: 2 025 vs 8 100 nodes, 5 iterations, a wide and a narrow kernel.
 The header says what the speed depends on: CPU, AVX-512, numpy's exp/exp2 dispatch, the BLAS
 thread controls found, E-step threads, and `uptime` (the machine is shared: the load beside
@@ -46,6 +47,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from cpd_reference import (  # noqa: E402
     BETA,
+    DIAGNOSTIC,
     EXACT,
     OURS,
     TOLERANCE,
@@ -152,7 +154,7 @@ def _comparison(Y, X, repeats: int, skip_pycpd: bool, skip_probreg: bool):
         else:
             extra = [ref["iterations"]] if module == "probreg" else []
             rows[name] = run_isolated(name, Y, X, MAIN_ALPHA_MM * 1e6, 1, extra)
-    for name in ("eyesim, 1 E-step thread", "eyesim, exp2 kernel"):
+    for name in DIAGNOSTIC:
         rows[name] = run_isolated(name, Y, X, MAIN_ALPHA_MM * 1e6, repeats)
     for name, res in rows.items():
         print(_row(name, res, ref["T"]))
@@ -198,7 +200,7 @@ def _main_figures(rows: dict) -> None:
                           ref["rss"] / 2 ** 20, "<= 1024 MiB"))
     FIGURES.append(Figure("cpd", f"{OURS}: max |difference| from exact", float(
         np.abs(ours["T"] - ref["T"]).max() * 1e6), "µm"))
-    for name in ("eyesim, 1 E-step thread", "eyesim, exp2 kernel"):
+    for name in DIAGNOSTIC:
         _wall(name, rows[name], OURS, ours)
 
 

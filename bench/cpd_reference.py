@@ -110,9 +110,18 @@ def _ours_exp2(Y, X, alpha, beta=BETA):
     return _ours(Y, X, alpha, beta)
 
 
+def _ours_direct(Y, X, alpha, beta=BETA):
+    """eyesim without the interpolated E-step (every iteration on the direct tiles)."""
+    from octreg import _cpd_chebyshev
+    _cpd_chebyshev.plan = lambda *args: None
+    return _ours(Y, X, alpha, beta)
+
+
+DIAGNOSTIC = ("eyesim, 1 E-step thread", "eyesim, exp2 kernel", "eyesim, direct tiles only")
 METHODS = {"eyesim cpd_nonrigid": _ours, "exact dense float64": dense_reference,
            "pycpd 2.0 DeformableRegistration": _pycpd, "probreg 0.3 NonRigidCPD": _probreg,
-           "eyesim, 1 E-step thread": _ours_one_thread, "eyesim, exp2 kernel": _ours_exp2}
+           "eyesim, 1 E-step thread": _ours_one_thread, "eyesim, exp2 kernel": _ours_exp2,
+           "eyesim, direct tiles only": _ours_direct}
 
 
 def worker(job: dict) -> dict:

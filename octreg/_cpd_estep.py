@@ -3,7 +3,10 @@
 For GMM centroids t_m (M, 3) and data x_n (N, 3) it returns, per centroid, the sums
 p1 = sum_n P_mn, s1 = sum_n P_mn (x_n - t_m), s2 = sum_n P_mn |x_n - t_m|^2 with
 P_mn = K_mn / (sum_m K_mn + c), K_mn = exp(-|x_n - t_m|^2 / (2 sigma^2)) and pycpd's outlier
-term c = (2 pi sigma^2)^(3/2) w / (1 - w) M / N, without the M x N matrix:
+term c = (2 pi sigma^2)^(3/2) w / (1 - w) M / N, without the M x N matrix. While the kernel
+is wide beside the blocks of tiles (the first iterations, when no centroid can be truncated)
+the sums come from the kernel interpolated on Chebyshev grids (``_cpd_chebyshev``) wherever
+that costs less and holds its error bound; otherwise, from the direct tiles:
 
 - the target is split once into tiles of <= _TILE_POINTS points; a tile meets only the
   centroids that can hold more than _TRUNCATION of the largest responsibility of one of its
@@ -33,6 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from . import _cpd_chebyshev as chebyshev
+
 _TRUNCATION = 1e-5         # responsibilities below this share of a row's largest are dropped
 _TILE_POINTS = 256         # target points per tile (split at the median: 129-256)
 _TILE_BATCH = 16           # tiles whose candidates are found together (a thread's task)
@@ -58,13 +63,18 @@ class Tiles:
     """The target split into T tiles of at most n points: centres (T, 3) o and radii (T,) rho
     [m] of balls holding them; basis (T, n, 5) float32 rows b = [1, u, |u|^2],
     u = (x - o) / rho (zero rows pad short tiles), and its (T, 5, n) transpose basis_t;
-    shift (T, 5, 5) A with [1, x, |x|^2] = A b."""
+    shift (T, 5, 5) A with [1, x, |x|^2] = A b; points (T, n, 3) [m] the tiles' points in float64
+    (padding at the tile's centre) and weights (T, n) 1 for a point, 0 for padding; blocks the
+    runs of tiles the interpolated E-step may take (``_cpd_chebyshev.Blocks``)."""
 
     centres: np.ndarray
     radii: np.ndarray
     basis: np.ndarray
     basis_t: np.ndarray
     shift: np.ndarray
+    points: np.ndarray
+    weights: np.ndarray
+    blocks: tuple
 
 
 def make_tiles(X: np.ndarray) -> Tiles:
@@ -92,7 +102,14 @@ def make_tiles(X: np.ndarray) -> Tiles:
     shift[:, 0, 0], shift[:, 1:4, 0], shift[:, 4, 0] = 1.0, o, np.sum(o * o, axis=1)
     shift[:, [1, 2, 3], [1, 2, 3]] = r[:, None]
     shift[:, 4, 1:4], shift[:, 4, 4] = 2 * r[:, None] * o, r * r
-    return Tiles(o, rho, basis, np.ascontiguousarray(basis.transpose(0, 2, 1)), shift)
+    points = np.repeat(o[:, None, :], sizes.max(), axis=1)
+    weights = np.zeros(points.shape[:2])
+    points[tile, np.arange(len(P)) - starts[tile]] = P
+    weights[tile, np.arange(len(P)) - starts[tile]] = 1.0
+    blocks = tuple(chebyshev.make_blocks(points, weights, k) for k in chebyshev.LEVELS
+                   if k < len(parts))
+    return Tiles(o, rho, basis, np.ascontiguousarray(basis.transpose(0, 2, 1)), shift,
+                 points, weights, blocks)
 
 
 def expectation(T: np.ndarray, tiles: Tiles, sigma2: float, w: float, n_target: int,
@@ -107,27 +124,48 @@ def expectation(T: np.ndarray, tiles: Tiles, sigma2: float, w: float, n_target: 
     g[:, :M] = np.vstack([f * np.sum(T * T, axis=1), -2 * f * T.T, np.full(M, f)])
     g[0, M] = _EXPONENT_FLOOR                        # column M: padding, 2^-100 per entry
     Tq = np.vstack([-2 * T.T, np.sum(T * T, axis=1)])     # [o, 1] . Tq = |t - o|^2 - |o|^2
+    smooth = _interpolated(T, tiles, Tq, sigma2, c, pool)
+    acc, pairs = np.zeros((5, M + 1)), 0             # sum_n P_mn [1, x_n, |x_n|^2]
+    if smooth is not None:
+        acc[:, :M] = smooth
+    else:
+        pairs = _direct(acc, T, tiles, g, Tq, sigma2, c, pool)
+    p1, px = acc[0, :M], acc[1:4, :M].T
+    s2 = acc[4, :M] - 2 * np.sum(T * px, axis=1) + p1 * np.sum(T * T, axis=1)
+    return Moments(p1, px - p1[:, None] * T, s2, pairs)
+
+
+def _interpolated(T, tiles: Tiles, Tq, sigma2: float, c: float, pool):
+    """(5, M) sums by the interpolated kernel (``_cpd_chebyshev``) where that costs less than
+    the direct tiles and holds its error bound, else None."""
+    def direct_pairs():
+        return int(_candidates(Tq, tiles, slice(0, len(tiles.radii)), sigma2)[1].sum()) \
+            * tiles.basis.shape[1]
+    chosen = chebyshev.plan(tiles.blocks, len(T), float(np.sqrt(sigma2)), direct_pairs)
+    return None if chosen is None else chebyshev.sums(T, sigma2, c, chosen, pool)
+
+
+def _direct(acc, T, tiles: Tiles, g, Tq, sigma2: float, c: float, pool) -> int:
+    """Add the direct tiles' sums to acc (5, M + 1) (module docstring); the pairs evaluated."""
     batches = [slice(first, first + _TILE_BATCH)
                for first in range(0, len(tiles.radii), _TILE_BATCH)]
     # each task runs in a copy of the caller's context: numpy's errstate is a context variable
     contexts = [contextvars.copy_context() for _ in batches]
     parts = (pool.map if pool is not None else map)(
         lambda b, ctx: ctx.run(_batch_sums, b, T, tiles, g, Tq, sigma2, c), batches, contexts)
-    acc, pairs = np.zeros((5, M + 1)), 0             # sum_n P_mn [1, x_n, |x_n|^2]
+    pairs = 0
     for part, count in parts:
         acc += part
         pairs += count
-    p1, px = acc[0, :M], acc[1:4, :M].T
-    s2 = acc[4, :M] - 2 * np.sum(T * px, axis=1) + p1 * np.sum(T * T, axis=1)
-    return Moments(p1, px - p1[:, None] * T, s2, pairs)
+    return pairs
 
 
 def _batch_sums(batch: slice, T, tiles: Tiles, g, Tq, sigma2: float, c: float):
     """(5, M + 1) sums sum_n P_mn [1, x_n, |x_n|^2] over the target points of one batch of
     tiles, and the centroid-target pairs evaluated (``expectation``)."""
     M, n, f = len(T), tiles.basis.shape[1], g[4, 0]     # f = -1 / (2 sigma^2)
-    acc = np.zeros((5, M + 1))
     idx, width, far = _candidates(Tq, tiles, batch, sigma2)
+    acc = np.zeros((5, M + 1))
     floor = (f * (far + tiles.radii[batch]) ** 2 < _EXPONENT_FLOOR).tolist()
     for k, m, full in _groups(width.tolist(), n, M):
         t = slice(batch.start + k.start, batch.start + k.stop)
