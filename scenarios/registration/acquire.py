@@ -156,8 +156,8 @@ def _render(scene: Scene, specs: RegistrationSpecs, rng: np.random.Generator) ->
     o = specs.oct
     spec = scene.eye if o.eye is None else o.eye              # the eye at the diagnostic OCT
     eye = build_eye_scene(spec, o.closed_sky, scene.T_world_eye, o.full_retina)
-    scanner = scanner_for_eye(spec, o.closed_sky, T, n_fast=o.n_fast, n_slow=o.n_slow,
-                              field=(o.field, o.field), **dict(o.signal))
+    scanner = scanner_for_eye(spec, o.closed_sky, T, pivot_distance=o.pivot, n_fast=o.n_fast,
+                              n_slow=o.n_slow, field=(o.field, o.field), **dict(o.signal))
     anterior = spec.anterior if o.closed_sky else None
     return render_cscan(eye, scanner, rng, anterior=anterior, eye=spec,
                         T_world_eye=scene.T_world_eye)

@@ -168,6 +168,9 @@ class OctSection(Strict):
     annotation_noise_um: float = Field(10.0, ge=0.0, le=5000.0)
     closed_sky: bool | None = None           # imaged through cornea and lens
     field_mm: float | None = Field(None, ge=1.0, le=30.0)        # lateral extent at the fovea
+    # the fan-scan pivot's distance in front of the fovea, in the eye (closed sky: where the
+    # cornea and lens relay it); fitted in the ideal world, docs/notes.md#oct-scanner-pivot
+    pivot_mm: float = Field(17.8, ge=5.0, le=60.0)
     # the retina meshed out to 65 deg for the C-scan, not the central 12 x 12 mm patch alone
     full_retina: bool | None = None
     # the lateral voxel size the pipeline uses: the device's nominal one, or estimated from

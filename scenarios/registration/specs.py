@@ -19,6 +19,7 @@ from sim.deformation import FRIEDENWALD_K, ShapeWorld, diagnosis_eye, surgery_ey
 from sim.eye import EyeSpec, preset
 from sim.eye_body import GLOBE_LEVER, GRAM_FORCE, EyeMount, PhysiologicalMotion
 from sim.iioct import IioctSpec
+from sim.oct import SCANNER_PIVOT_DISTANCE
 from sim.robots import REALISTIC_ERRORS, RobotError
 from sim.trajectories import SPACINGS
 
@@ -77,15 +78,17 @@ class MotionSpec:
 @dataclass(frozen=True)
 class OctSpec:
     """The diagnostic C-scan: A-scans along the fast and slow axes, imaged closed sky or not,
-    its lateral field at the fovea [m], how the pipeline gets its lateral voxel size
-    ("nominal" or "fiducials"), whether the retina is meshed beyond the central patch, and
-    the signal: (ScannerSpec field, SI value) pairs (``sim.oct.spec``)."""
+    its lateral field at the fovea [m], its fan pivot's distance in front of the fovea [m],
+    how the pipeline gets its lateral voxel size ("nominal" or "fiducials"), whether the
+    retina is meshed beyond the central patch, and the signal: (ScannerSpec field, SI value)
+    pairs (``sim.oct.spec``)."""
 
     n_fast: int
     n_slow: int
     eye: EyeSpec | None = None          # the eye at the diagnostic OCT; None: the scene's
     closed_sky: bool = False
     field: float = 10e-3
+    pivot: float = SCANNER_PIVOT_DISTANCE
     field_estimate: str = "nominal"
     full_retina: bool = False
     signal: tuple[tuple[str, float | None], ...] = ()
@@ -258,6 +261,7 @@ def _oct(scn: Scenario, eye: EyeSpec | None) -> OctSpec:
     closed = scn.eye.closed_sky if closed is None else closed
     return OctSpec(*scn.oct.grid, eye=eye, closed_sky=closed,
                    field=realism(scn, "oct", "field_mm") * MM,
+                   pivot=scn.oct.pivot_mm * MM,
                    field_estimate=realism(scn, "oct", "field_estimate"),
                    full_retina=realism(scn, "oct", "full_retina"), signal=_oct_signal(scn, closed))
 
