@@ -14,6 +14,8 @@ from .frames import as_vector
 from .robots.base import Rig
 from .robots.error import DrawnRobotError
 
+_RANK_DET = 1e-6           # least_norm: J J^T nearer singular than this takes the SVD
+
 
 @dataclass(frozen=True)
 class ServoResult:
@@ -58,25 +60,43 @@ def servo_to(rig: Rig, target, rng: np.random.Generator, q0=None, gain: float = 
     data.qpos[rig.qpos_adr] = q_cmd
     data.ctrl[rig.actuator_ids] = q_cmd
     substeps = max(1, int(round(1.0 / (control_rate * model.opt.timestep))))
-    period, R = substeps * model.opt.timestep, rig.T_world_base[:3, :3]
+    period, R, lead = substeps * model.opt.timestep, rig.T_world_base[:3, :3], rig.servo_lead
+    t_base = rig.T_world_base[:3, 3]
     for it in range(int(np.ceil(timeout / period)) + 1):
         motor.append(data.qpos[rig.qpos_adr].copy())
         q_read = _read(rig, robot_error, motor[-1], rng)
-        x = rig.measured_tip(q_read[None], kin)[0][0]
+        x = kin.tip(q_read)[0] @ R.T + t_base          # rig.measured_tip of one reading
         error = x_d - x
         if np.linalg.norm(error) < tolerance:
             break
         step = gain * error
         step *= min(1.0, max_speed / np.linalg.norm(step))
         q_dot = np.zeros_like(q_cmd)
-        q_dot[cols] = np.linalg.pinv(R @ kin.jacobian(q_read)[:3, cols]) @ step  # eq. 2
+        q_dot[cols] = least_norm(R @ kin.jacobian(q_read)[:3, cols], step)  # eq. 2: J+ e
         q_cmd = kin.clip(q_cmd + q_dot * period)
-        data.ctrl[rig.actuator_ids] = q_cmd + rig.servo_lead * q_dot
+        data.ctrl[rig.actuator_ids] = q_cmd + lead * q_dot
         mujoco.mj_step(model, data, substeps)
     else:
         raise MotionError(f"servo_to: did not reach the target within {timeout} s; the tip "
                           f"is still {np.linalg.norm(error) * 1e6:.2f} µm off")
     return _settle(rig, data, rng, q_cmd, (x, x_d, it), settle, (robot_error, motor))
+
+
+def least_norm(J: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """J+ e for a (3, k) Jacobian J, k >= 3: J^T (J J^T)^-1 e, the 3 x 3 system solved by
+    Cramer's rule, while J has full row rank (|det J J^T| > _RANK_DET (trace / 3)^3), else
+    numpy's SVD pseudo-inverse. The same vector; in a control loop of small arrays the closed
+    form is several times cheaper than pinv's SVD."""
+    (a, b, c), (_, d, f), (_, _, g) = (J @ J.T).tolist()     # symmetric: a b c / b d f / c f g
+    co = (d * g - f * f, c * f - b * g, b * f - c * d)        # first row of the adjugate
+    det = a * co[0] + b * co[1] + c * co[2]
+    scale = (a + d + g) / 3.0
+    if not (scale > 0 and abs(det) > _RANK_DET * scale ** 3):
+        return np.linalg.pinv(J) @ e
+    x, y, z = e.tolist()
+    adj = (co, (co[1], a * g - c * c, b * c - a * f), (co[2], b * c - a * f, a * d - b * b))
+    w = [(r[0] * x + r[1] * y + r[2] * z) / det for r in adj]
+    return J.T @ np.array(w)
 
 
 def _settle(rig, data, rng, q_cmd, stop, settle, error) -> ServoResult:

@@ -9,6 +9,7 @@ is e.g. ``iioct_probe/tip``). A ``Rig`` compiles a composition for MuJoCo (base 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 import mujoco
@@ -89,11 +90,22 @@ def compose(spec: RobotSpec, instrument: str | None = None,
 def read_encoders(q: np.ndarray, encoders, rng: np.random.Generator) -> np.ndarray:
     """Encoder readings of joint positions q (..., n): noise, then quantisation per joint."""
     q = np.asarray(q, dtype=float)
+    res, std, step, quantises = _encoder_arrays(tuple(encoders))
+    noisy = q + rng.standard_normal(q.shape) * std
+    quantised = np.round(noisy / step) * res
+    return np.where(quantises, quantised, noisy)
+
+
+@lru_cache(maxsize=64)
+def _encoder_arrays(encoders: tuple) -> tuple[np.ndarray, ...]:
+    """(resolution, noise std, quantisation step (1 where none), quantises) (n,) each of the
+    encoders, made once per set (the servo loops read them every control period)."""
     res = np.array([e.resolution for e in encoders])
     std = np.array([e.noise_std for e in encoders])
-    noisy = q + rng.standard_normal(q.shape) * std
-    quantised = np.round(noisy / np.where(res > 0, res, 1.0)) * res
-    return np.where(res > 0, quantised, noisy)
+    out = (res, std, np.where(res > 0, res, 1.0), res > 0)
+    for a in out:
+        a.setflags(write=False)
+    return out
 
 
 class Rig:

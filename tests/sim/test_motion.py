@@ -152,3 +152,31 @@ def test_physics_is_the_same_in_any_chunking():
     runs = [motion._simulate(rig, path, steps * rig.model.opt.timestep, steps, chunk=c)[0]
             for c in (2999, 20000, 10 ** 6)]
     assert all(np.array_equal(runs[0], r) for r in runs[1:])
+
+
+@pytest.mark.parametrize("k", [3, 4, 5])
+def test_least_norm_is_the_pseudo_inverse(k):
+    """The servo's closed-form J+ e against numpy's SVD pinv (an independent implementation)
+    on random (3, k) Jacobians, and on a rank-deficient one, where it takes the SVD."""
+    rng = np.random.default_rng(k)
+    for _ in range(500):
+        J, e = rng.normal(size=(3, k)), rng.normal(size=3)
+        expected = np.linalg.pinv(J) @ e
+        assert np.abs(servo.least_norm(J, e) - expected).max() <= 1e-9 * np.abs(expected).max()
+    flat = np.zeros((3, k))
+    flat[0, 0] = flat[1, 1] = 1.0
+    np.testing.assert_array_equal(servo.least_norm(flat, np.array([1.0, 2.0, 3.0]))[:2],
+                                  [1.0, 2.0])
+    assert servo.least_norm(flat, np.array([1.0, 2.0, 3.0]))[2:].tolist() == [0.0] * (k - 2)
+
+
+def test_the_servo_reads_the_tip_as_the_rig_does():
+    """servo_to's measured tip (one reading through ``kin.tip``) is Rig.measured_tip's, bit
+    for bit, on a rig placed off the origin."""
+    T = np.eye(4)
+    T[:3, :3] = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    T[:3, 3] = [0.1, -0.2, 0.05]
+    rig = make_rig("sher", T_world_base=T)
+    q = np.array(rig.spec.home, dtype=float) + 1e-3
+    x = rig.kin.tip(q)[0] @ rig.T_world_base[:3, :3].T + rig.T_world_base[:3, 3]
+    np.testing.assert_array_equal(x, rig.measured_tip(q[None])[0][0])
