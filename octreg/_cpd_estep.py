@@ -50,7 +50,8 @@ _EXACT_ENTRIES = 1 << 20   # pairs per chunk of the float64 fallback (``exact_ex
 @dataclass(frozen=True)
 class Moments:
     """E-step sums per centroid m about its position t_m: p1 (M,), s1 (M, 3) [m], s2 (M,) [m^2]
-    as in the module docstring; pairs: centroid-target pairs evaluated."""
+    as in the module docstring; pairs: centroid-target pairs evaluated one by one (none when
+    the kernel was interpolated)."""
 
     p1: np.ndarray
     s1: np.ndarray
