@@ -1,7 +1,7 @@
-"""The E-step sums of nonrigid CPD by Chebyshev interpolation of the kernel: the paper's fast
-Gauss transform (Myronenko & Song 2010, sec. 7) for the wide kernels of the first iterations,
-where no centroid is far enough from any target point to be truncated and the exact sums cost
-one exp per centroid-target pair.
+"""The E-step sums of nonrigid CPD by Chebyshev interpolation of the kernel, in the place of the
+fast Gauss transform that Myronenko & Song 2010 use for them: for the wide kernels of the first
+iterations, where no centroid is far enough from any target point to be truncated and the exact
+sums cost one exp per centroid-target pair.
 
 The kernel k(x, t) = exp(-|x - t|^2 / (2 sigma^2)) = prod_d g(x_d - t_d) is separable, so
 interpolating it in x on a tensor grid of q_x x q_y x q_z Chebyshev nodes xi over a block of
@@ -21,8 +21,8 @@ relative on each entry besides. A block whose row sums could lose more than _ROW
 themselves to the interpolation (target points far from every centroid) makes the caller keep
 the direct tiles.
 
-Hand-written: numpy, scipy and open3d have no Gauss transform, and the FGT libraries
-(figtree, behind probreg) are not dependencies.
+Hand-written: numpy, scipy and open3d have no Gauss transform, and FGT libraries (figtree)
+are not dependencies.
 """
 
 from __future__ import annotations

@@ -6,16 +6,16 @@ deformation is Y + G W with G_ij = exp(-|y_i - y_j|^2 / (2 beta^2)). Every updat
 test; a test checks the transformed points against pycpd's within 1 µm). Only the sums are
 formed differently, so that seed 000's sizes run fast (docs/notes.md#cpd-speed): the E-step
 over spatial tiles of the target (``_cpd_estep``; while the kernel is wide, interpolated on
-Chebyshev grids, ``_cpd_chebyshev``: the paper's fast Gauss transform) and the M-step on a
-factor G ~= L L^T of rank k solved in k unknowns (pycpd's M x M solve is the same equation, k =
-M), or a diagonal M-step when the nodes lie so far apart that G is the identity (beta of a few
-µm against 300 µm nodes). Up to _DENSE_KERNEL_POINTS source points L is the pivoted Cholesky
-factor of the whole G (every entry within 1e-12: pycpd's result); above them, the paper's fast
-nonrigid CPD: G replaced by a rank-K approximation, K = _LOW_RANK (a Nystrom approximation on K
-landmark nodes, ``_cpd_kernel``), so that memory and the M-step grow as M K and M K^2 rather
-than M^2 and M k^2 with k up to M. That is exact where G has fewer significant eigenpairs (a 2
-mm kernel over seed 000's 10 mm field: ~450) and otherwise limits the deformation to ~K smooth
-modes; ``NonrigidResult.kernel_residual`` bounds the kernel's error.
+Chebyshev grids, ``_cpd_chebyshev``, where the paper uses the fast Gauss transform) and the
+M-step on a factor G ~= L L^T of rank k solved in k unknowns (pycpd's M x M solve is the same
+equation, k = M), or a diagonal M-step when the nodes lie so far apart that G is the identity
+(beta of a few µm against 300 µm nodes). Up to _DENSE_KERNEL_POINTS source points L is the
+pivoted Cholesky factor of the whole G (every entry within 1e-12: pycpd's result); above them,
+the paper's fast nonrigid CPD: G replaced by a rank-K approximation, K = _LOW_RANK (a Nystrom
+approximation on K landmark nodes, ``_cpd_kernel``), so that memory and the M-step grow as M K
+and M K^2 rather than M^2 and M k^2 with k up to M. That is exact where G has fewer significant
+eigenpairs (a 2 mm kernel over seed 000's 10 mm field: ~450) and otherwise limits the
+deformation to ~K smooth modes; ``NonrigidResult.kernel_residual`` bounds the kernel's error.
 
 Outside pycpd's useful range: a target point more than ~37 sigma from every source point keeps
 its weight here (pycpd's float64 kernel underflows and drops it), and an exact fit (sigma^2
