@@ -64,17 +64,14 @@ class Tiles:
     """The target split into T tiles of at most n points: centres (T, 3) o and radii (T,) rho
     [m] of balls holding them; basis (T, n, 5) float32 rows b = [1, u, |u|^2],
     u = (x - o) / rho (zero rows pad short tiles), and its (T, 5, n) transpose basis_t;
-    shift (T, 5, 5) A with [1, x, |x|^2] = A b; points (T, n, 3) [m] the tiles' points in float64
-    (padding at the tile's centre) and weights (T, n) 1 for a point, 0 for padding; blocks the
-    runs of tiles the interpolated E-step may take (``_cpd_chebyshev.Blocks``)."""
+    shift (T, 5, 5) A with [1, x, |x|^2] = A b; blocks: the runs of tiles the interpolated
+    E-step may take (``_cpd_chebyshev.Blocks``)."""
 
     centres: np.ndarray
     radii: np.ndarray
     basis: np.ndarray
     basis_t: np.ndarray
     shift: np.ndarray
-    points: np.ndarray
-    weights: np.ndarray
     blocks: tuple
 
 
@@ -103,14 +100,18 @@ def make_tiles(X: np.ndarray) -> Tiles:
     shift[:, 0, 0], shift[:, 1:4, 0], shift[:, 4, 0] = 1.0, o, np.sum(o * o, axis=1)
     shift[:, [1, 2, 3], [1, 2, 3]] = r[:, None]
     shift[:, 4, 1:4], shift[:, 4, 4] = 2 * r[:, None] * o, r * r
-    points = np.repeat(o[:, None, :], sizes.max(), axis=1)
-    weights = np.zeros(points.shape[:2])
-    points[tile, np.arange(len(P)) - starts[tile]] = P
-    weights[tile, np.arange(len(P)) - starts[tile]] = 1.0
-    blocks = tuple(chebyshev.make_blocks(points, weights, k) for k in chebyshev.LEVELS
-                   if k < len(parts))
     return Tiles(o, rho, basis, np.ascontiguousarray(basis.transpose(0, 2, 1)), shift,
-                 points, weights, blocks)
+                 _blocks(P, o, tile, np.arange(len(P)) - starts[tile], len(parts)))
+
+
+def _blocks(P: np.ndarray, o: np.ndarray, tile: np.ndarray, row: np.ndarray, T: int) -> tuple:
+    """The interpolated E-step's blocks (``_cpd_chebyshev.make_blocks``) of the T tiles: the
+    sorted points P (N, 3) [m] at (tile, row), short tiles padded at their centres o (T, 3)
+    with weight 0."""
+    points = np.repeat(o[:, None, :], row.max() + 1, axis=1)
+    weights = np.zeros(points.shape[:2])
+    points[tile, row], weights[tile, row] = P, 1.0
+    return tuple(chebyshev.make_blocks(points, weights, k) for k in chebyshev.LEVELS if k < T)
 
 
 def expectation(T: np.ndarray, tiles: Tiles, sigma2: float, w: float, n_target: int,

@@ -61,11 +61,10 @@ def servo_to(rig: Rig, target, rng: np.random.Generator, q0=None, gain: float = 
     data.ctrl[rig.actuator_ids] = q_cmd
     substeps = max(1, int(round(1.0 / (control_rate * model.opt.timestep))))
     period, R, lead = substeps * model.opt.timestep, rig.T_world_base[:3, :3], rig.servo_lead
-    t_base = rig.T_world_base[:3, 3]
     for it in range(int(np.ceil(timeout / period)) + 1):
         motor.append(data.qpos[rig.qpos_adr].copy())
         q_read = _read(rig, robot_error, motor[-1], rng)
-        x = kin.tip(q_read)[0] @ R.T + t_base          # rig.measured_tip of one reading
+        x = rig.measured_position(q_read, kin)
         error = x_d - x
         if np.linalg.norm(error) < tolerance:
             break

@@ -151,6 +151,12 @@ class Rig:
         out = np.array([np.concatenate(kin.tip(q)) for q in q_read]).reshape(-1, 6)
         return out[:, :3] @ R.T + t, out[:, 3:] @ R.T
 
+    def measured_position(self, q_read: np.ndarray, kin: Kinematics | None = None) -> np.ndarray:
+        """World tip position (3,) from one encoder reading (n,): ``measured_tip`` of one,
+        without its batch arrays (the servo loop reads it every control period)."""
+        kin = self.kin if kin is None else kin
+        return kin.tip(q_read)[0] @ self.T_world_base[:3, :3].T + self.T_world_base[:3, 3]
+
     def true_tip(self, data: mujoco.MjData, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Exact world tip positions and directions (T, 3) of MuJoCo's site at q (T, n)."""
         pos, dirs = np.empty((len(q), 3)), np.empty((len(q), 3))

@@ -171,12 +171,11 @@ def test_least_norm_is_the_pseudo_inverse(k):
 
 
 def test_the_servo_reads_the_tip_as_the_rig_does():
-    """servo_to's measured tip (one reading through ``kin.tip``) is Rig.measured_tip's, bit
-    for bit, on a rig placed off the origin."""
+    """servo_to's measured tip (Rig.measured_position, one reading) is Rig.measured_tip's,
+    bit for bit, on a rig placed off the origin."""
     T = np.eye(4)
     T[:3, :3] = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
     T[:3, 3] = [0.1, -0.2, 0.05]
     rig = make_rig("sher", T_world_base=T)
     q = np.array(rig.spec.home, dtype=float) + 1e-3
-    x = rig.kin.tip(q)[0] @ rig.T_world_base[:3, :3].T + rig.T_world_base[:3, 3]
-    np.testing.assert_array_equal(x, rig.measured_tip(q[None])[0][0])
+    np.testing.assert_array_equal(rig.measured_position(q), rig.measured_tip(q[None])[0][0])
