@@ -7,13 +7,14 @@ wall time, peak memory, and agreement (max |difference| of the transformed point
 exact algorithm. Then the alpha sweep of Fig. 8 and the 4-NN transfer to the dense OCT cloud.
 One row runs the lateral-penalised variant (alpha_x = alpha_y = LATERAL_RATIO alpha_z) against
 the exact algorithm with the same per-axis alpha. Three diagnostic rows run eyesim with one
-E-step thread, with the E-step's kernel through np.exp2 as before issue 15 (numpy has a SIMD
-float32 exp2 only for AVX-512; elsewhere it is scalar libm), and without the interpolated
-E-step of the wide kernels (``octreg._cpd_chebyshev``). Then the scaling past the dense
-kernel's 4 096-node crossover: 2 025 vs 8 100 nodes, 5 iterations, a wide and a narrow kernel.
-The header says what the speed depends on: CPU, AVX-512, numpy's exp/exp2 dispatch, the BLAS
-thread controls found, E-step threads, and `uptime` (the machine is shared: the load beside
-every figure; the header and footer print it).
+E-step thread, with the E-step's direct tiles through numpy's passes instead of the compiled
+kernel (octreg/_cpd_native.c: the code before it, and what runs where setup.py found no C
+compiler), and without the interpolated E-step of the wide kernels
+(``octreg._cpd_chebyshev``). Then the scaling past the dense kernel's 4 096-node crossover:
+2 025 vs 8 100 nodes, 5 iterations, a wide and a narrow kernel. The header says what the speed
+depends on: CPU, AVX-512, whether the compiled E-step kernel is built, numpy's exp dispatch
+(the numpy path's), the BLAS thread controls found, E-step threads, and `uptime` (the machine
+is shared: the load beside every figure; the header and footer print it).
 
     .venv/bin/python bench/bench_cpd.py [--repeats 7] [--skip-pycpd] [--skip-probreg]
                                         [--skip-scaling] [--quick] [--json PATH]
@@ -205,11 +206,12 @@ def _main_figures(rows: dict) -> None:
 
 
 def machine() -> str:
-    """What the fast path's speed depends on, measured here: CPU and AVX-512, the SIMD target
-    numpy dispatches float32 exp / exp2 to, the BLAS thread controls, E-step threads, load."""
+    """What the fast path's speed depends on, measured here: CPU and AVX-512, the compiled
+    E-step kernel, the SIMD target numpy dispatches float32 exp to, the BLAS thread controls,
+    E-step threads, load."""
     from numpy.lib.introspect import opt_func_info
 
-    from octreg import _cpd_blas
+    from octreg import _cpd_blas, _cpd_estep
     try:
         with open("/proc/cpuinfo") as f:
             lines = f.read().splitlines()
@@ -217,13 +219,14 @@ def machine() -> str:
         lines = []
     model = next((x.split(":", 1)[1].strip() for x in lines if x.startswith("model name")), "?")
     flags = next((x.split(":", 1)[1].split() for x in lines if x.startswith("flags")), [])
-    simd = {name: opt_func_info(f"^{name}$", "float32")[name]["ff"]["current"]
-            for name in ("exp", "exp2")}
+    simd = opt_func_info("^exp$", "float32")["exp"]["ff"]["current"]
+    kernel = "compiled (octreg/_cpd_native.c)" if _cpd_estep.native() else \
+        "numpy's passes (no compiled kernel: setup.py found no C compiler, or EYESIM_CPD_NATIVE=0)"
     controls = ", ".join(f"{Path(p).name}: {name}" for p, name, _ in _cpd_blas.blas_controls())
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     threads = min(_cpd_blas._THREADS, cores or 1)
     return (f"CPU: {model}, {os.cpu_count()} cores, AVX-512 {'yes' if 'avx512f' in flags else 'no'}"
-            f"; numpy {np.__version__} float32 exp -> {simd['exp']}, exp2 -> {simd['exp2']}\n"
+            f"; E-step kernel: {kernel}; numpy {np.__version__} float32 exp -> {simd}\n"
             f"BLAS held to one thread via: {controls or 'nothing found (threads not held)'}; "
             f"E-step threads: {threads}; uptime: {_uptime()}")
 

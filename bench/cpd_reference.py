@@ -90,23 +90,11 @@ def _ours_one_thread(Y, X, alpha, beta=BETA):
     return _ours(Y, X, alpha, beta)
 
 
-class _Exp2Numpy:
-    """numpy, but float32 exp through exp2 (one multiply more), the E-step before issue 15."""
-
-    def __getattr__(self, name):
-        return getattr(np, name)
-
-    @staticmethod
-    def exp(x, out=None):
-        if x.dtype != np.float32 or out is None:
-            return np.exp(x, out=out)
-        np.multiply(x, np.float32(np.log2(np.e)), out=out)
-        return np.exp2(out, out=out)
-
-
-def _ours_exp2(Y, X, alpha, beta=BETA):
-    from octreg import _cpd_estep
-    _cpd_estep.np = _Exp2Numpy()
+def _ours_numpy(Y, X, alpha, beta=BETA):
+    """eyesim with the E-step's direct tiles through numpy's passes instead of the compiled
+    kernel (octreg/_cpd_native.c): the code before it, and what a machine without a C
+    compiler runs."""
+    os.environ["EYESIM_CPD_NATIVE"] = "0"
     return _ours(Y, X, alpha, beta)
 
 
@@ -117,10 +105,10 @@ def _ours_direct(Y, X, alpha, beta=BETA):
     return _ours(Y, X, alpha, beta)
 
 
-DIAGNOSTIC = ("eyesim, 1 E-step thread", "eyesim, exp2 kernel", "eyesim, direct tiles only")
+DIAGNOSTIC = ("eyesim, 1 E-step thread", "eyesim, numpy E-step", "eyesim, direct tiles only")
 METHODS = {"eyesim cpd_nonrigid": _ours, "exact dense float64": dense_reference,
            "pycpd 2.0 DeformableRegistration": _pycpd, "probreg 0.3 NonRigidCPD": _probreg,
-           "eyesim, 1 E-step thread": _ours_one_thread, "eyesim, exp2 kernel": _ours_exp2,
+           "eyesim, 1 E-step thread": _ours_one_thread, "eyesim, numpy E-step": _ours_numpy,
            "eyesim, direct tiles only": _ours_direct}
 
 

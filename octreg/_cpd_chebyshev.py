@@ -41,6 +41,9 @@ _CHUNKS = 2                # blocks split into this many tasks (fixed: the same 
 _MAC_COST = 0.03           # a multiply-add in a matrix product
 _PASS_COST = 0.2           # one elementwise operation on a small array
 _EXP_COST = 1.5            # one node kernel (float32 exp and the casts)
+# a direct entry in the compiled kernel (``_cpd_estep.native``): fitted to seed 000's size
+# (bench/bench_cpd.py), where its direct tiles beat the interpolation at sigma 3.2-1.0 mm
+NATIVE_ENTRY_COST = 0.2
 
 
 @dataclass(frozen=True)
@@ -96,10 +99,11 @@ def nodes_needed(half_width: float, sigma: float) -> int:
     return MAX_NODES + 1
 
 
-def plan(levels, M: int, sigma: float, direct_pairs):
+def plan(levels, M: int, sigma: float, direct_pairs, entry_cost: float = 1.0):
     """The cheapest (Blocks, grid shape) of ``levels`` to interpolate against M centroids at
     kernel width sigma [m], or None when the direct tiles cost less: ``direct_pairs()`` the
-    kernel entries they would evaluate."""
+    kernel entries they would evaluate, each at ``entry_cost`` (1 for numpy's passes,
+    NATIVE_ENTRY_COST for the compiled kernel)."""
     best = None
     for blocks in levels:
         shape = tuple(nodes_needed(h, sigma) for h in blocks.half)
@@ -107,7 +111,7 @@ def plan(levels, M: int, sigma: float, direct_pairs):
             cost = _cost(*blocks.weights.shape, M, shape)
             if best is None or cost < best[0]:
                 best = (cost, blocks, shape)
-    if best is None or best[0] >= direct_pairs():
+    if best is None or best[0] >= entry_cost * direct_pairs():
         return None
     return best[1], best[2]
 

@@ -14,12 +14,14 @@ that costs less and holds its error bound; otherwise, from the direct tiles:
 - K of a tile is exp of a float32 product of [1, u, |u|^2] (u = (x - o) / rho about the
   tile's centre o, radius rho) with per-centroid coefficients, so float32 keeps ~1e-7 relative
   accuracy on the kernel; tile sums go back to the origin and are accumulated in float64;
-  ``np.exp``, not ``np.exp2``: numpy has SIMD float32 exp loops for x86-64-v3 (AVX2) and v4,
-  exp2 only for v4 (AVX-512), so without AVX-512 exp2 is scalar libm, about half the E-step
-  (``numpy.lib.introspect.opt_func_info``; docs/notes.md#cpd-speed);
-- groups of tiles run as stacked matrix products of about _BLOCK_ENTRIES entries (cache
-  sized) with OpenBLAS held to one thread, whose thread pool only slows these small products
-  down (``_cpd_blas.single_threaded_blas``; docs/notes.md#cpd-speed);
+- a batch's tiles go through the compiled kernel (``octreg/_cpd_native.c``, built by setup.py
+  where a C compiler is found; ``native``), which fuses the product, exp and the sums in one
+  pass over the kernel: 2-3 times numpy's speed per pair (docs/notes.md#cpd-speed). Without
+  it, numpy's passes: ``np.exp``, not ``np.exp2`` (numpy has SIMD float32 exp loops for
+  x86-64-v3 (AVX2) and v4, exp2 only for v4 (AVX-512), so without AVX-512 exp2 is scalar
+  libm), over groups of tiles as stacked matrix products of about _BLOCK_ENTRIES entries
+  (cache sized) with OpenBLAS held to one thread, whose thread pool only slows these small
+  products down (``_cpd_blas.single_threaded_blas``);
 - batches of _TILE_BATCH tiles are independent tasks, run on a pool of threads when given
   (``_cpd_blas.worker_pool``); their partial sums are added in batch order, so the result is
   the same bit for bit with any number of threads;
@@ -31,6 +33,7 @@ that costs less and holds its error bound; otherwise, from the direct tiles:
 from __future__ import annotations
 
 import contextvars
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,9 +41,14 @@ from scipy.spatial import cKDTree
 
 from . import _cpd_chebyshev as chebyshev
 
+try:                       # the optional compiled kernel (setup.py); numpy's passes without it
+    from ._cpd_native import batch_sums as _native_batch_sums
+except ImportError:
+    _native_batch_sums = None
+
 _TRUNCATION = 1e-5         # responsibilities below this share of a row's largest are dropped
 _TILE_POINTS = 256         # target points per tile (split at the median: 129-256)
-_TILE_BATCH = 16           # tiles whose candidates are found together (a thread's task)
+_TILE_BATCH = 32           # tiles whose candidates are found together (a thread's task)
 _BLOCK_ENTRIES = 1 << 18   # float32 kernel entries per stacked product (fits a 2 MB cache)
 _EXPONENT_FLOOR = -69.31471805599453   # ln 2^-100: kernel floor, keeps float32 normal
 _TINY_SUM = 1e-18          # float32 kernel row sums below this are recomputed in float64
@@ -143,7 +151,8 @@ def _interpolated(T, tiles: Tiles, Tq, sigma2: float, c: float, pool):
     def direct_pairs():
         return int(_candidates(Tq, tiles, slice(0, len(tiles.radii)), sigma2)[1].sum()) \
             * tiles.basis.shape[1]
-    chosen = chebyshev.plan(tiles.blocks, len(T), float(np.sqrt(sigma2)), direct_pairs)
+    cost = chebyshev.NATIVE_ENTRY_COST if native() else 1.0
+    chosen = chebyshev.plan(tiles.blocks, len(T), float(np.sqrt(sigma2)), direct_pairs, cost)
     return None if chosen is None else chebyshev.sums(T, sigma2, c, chosen, pool)
 
 
@@ -164,20 +173,59 @@ def _direct(acc, T, tiles: Tiles, g, Tq, sigma2: float, c: float, pool) -> int:
 
 def _batch_sums(batch: slice, T, tiles: Tiles, g, Tq, sigma2: float, c: float):
     """(5, M + 1) sums sum_n P_mn [1, x_n, |x_n|^2] over the target points of one batch of
-    tiles, and the centroid-target pairs evaluated (``expectation``)."""
-    M, n, f = len(T), tiles.basis.shape[1], g[4, 0]     # f = -1 / (2 sigma^2)
-    idx, width, far = _candidates(Tq, tiles, batch, sigma2)
+    tiles, and the centroid-target pairs evaluated (``expectation``): by the compiled kernel
+    when it is built (``native``), its tiles with underflowing rows and every tile without
+    it by numpy's passes."""
+    M, n = len(T), tiles.basis.shape[1]
+    found = _candidates(Tq, tiles, batch, sigma2)
+    idx, width, far = found
     acc = np.zeros((5, M + 1))
-    floor = (f * (far + tiles.radii[batch]) ** 2 < _EXPONENT_FLOOR).tolist()
+    if not native():
+        _numpy_sums(acc, batch, found, T, tiles, g, sigma2, c)
+        return acc, int(width.sum()) * n
+    for j in _native_sums(acc, batch, found, g, tiles, c):
+        t = slice(batch.start + j, batch.start + j + 1)
+        _numpy_sums(acc, t, (idx[j:j + 1], width[j:j + 1], far[j:j + 1]), T, tiles, g,
+                    sigma2, c)
+    return acc, int(width.sum()) * n
+
+
+def native() -> bool:
+    """True when the E-step's direct tiles run in the compiled kernel (``octreg/_cpd_native.c``,
+    built by setup.py where a C compiler is found); the environment variable
+    EYESIM_CPD_NATIVE=0 turns it off (numpy's passes, for comparison)."""
+    return _native_batch_sums is not None and os.environ.get("EYESIM_CPD_NATIVE", "1") != "0"
+
+
+def _native_sums(acc, batch: slice, found, g, tiles: Tiles, c: float) -> np.ndarray:
+    """Add the batch's sums to acc (5, M + 1) by the compiled kernel; the indices (within the
+    batch) of the tiles it left out because a row's float32 sum underflowed."""
+    idx, width, _ = found
+    M1 = acc.shape[1]
+    cols = None if width.min() == M1 - 1 else np.ascontiguousarray(idx, np.intp)
+    basis, shift = tiles.basis[batch], tiles.shift[batch]
+    bad = np.zeros(len(width), np.uint8)
+    _native_batch_sums(basis, shift, g, cols, np.ascontiguousarray(width, np.intp), c,
+                       _TINY_SUM, acc, bad, len(width), basis.shape[1], M1,
+                       M1 - 1 if cols is None else cols.shape[1])
+    return np.flatnonzero(bad)
+
+
+def _numpy_sums(acc, tiles_slice: slice, found, T, tiles: Tiles, g, sigma2: float,
+                c: float) -> None:
+    """Add the sums of the tiles ``tiles_slice`` with their candidates ``found`` to acc
+    (5, M + 1) by numpy's passes, in groups of about _BLOCK_ENTRIES kernel entries."""
+    M, n, f = len(T), tiles.basis.shape[1], g[4, 0]     # f = -1 / (2 sigma^2)
+    idx, width, far = found
+    floor = (f * (far + tiles.radii[tiles_slice]) ** 2 < _EXPONENT_FLOOR).tolist()
     for k, m, full in _groups(width.tolist(), n, M):
-        t = slice(batch.start + k.start, batch.start + k.stop)
+        t = slice(tiles_slice.start + k.start, tiles_slice.start + k.stop)
         cols = None if full else idx[k, :m]
         exact = (T, idx[k, :m], tiles.centres[t], tiles.radii[t], sigma2, c)
         S = _tile_sums(_coefficients(g, tiles.shift[t], cols), tiles.basis[t],
                        tiles.basis_t[t], any(floor[k]), exact)
         # the shift to the origin is float64; cast first (numpy's mixed-type matmul is slow)
         _accumulate(acc, tiles.shift[t], S.astype(np.float64), cols)
-    return acc, int(width.sum()) * n
 
 
 def exact_expectation(T: np.ndarray, X: np.ndarray, sigma2: float, w: float) -> Moments:
@@ -282,5 +330,6 @@ def _stable_row(T: np.ndarray, src: np.ndarray, x: np.ndarray, sigma2: float, c:
     e[real] = -np.sum((T[src[real]] - x) ** 2, axis=1) / (2 * sigma2)
     K = np.exp(e - e.max())
     with np.errstate(over="ignore"):
-        q = 1.0 / (K.sum() + c * np.exp(-e.max()))
+        outlier = c * np.exp(-e.max()) if c > 0 else 0.0     # c = 0: no outlier term (not 0 inf)
+    q = 1.0 / (K.sum() + outlier)
     return K.astype(np.float32), np.float32(q)

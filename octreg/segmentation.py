@@ -37,7 +37,8 @@ def cscan_surface(volume: np.ndarray, voxel_size, threshold: float) -> np.ndarra
     """
     vol = np.asarray(volume)
     if vol.ndim != 3 or min(vol.shape) == 0:
-        raise InvalidCloudError(f"cscan_surface: expected a (U, V, W) volume, got shape {vol.shape}")
+        raise InvalidCloudError(f"cscan_surface: expected a (U, V, W) volume, "
+                                f"got shape {vol.shape}")
     size = as_voxel_size(voxel_size)
     threshold = as_real(threshold, "threshold", "a finite intensity")
     v = first_bright_index(vol, threshold, axis=1)          # (U, W)

@@ -30,7 +30,8 @@ def as_points(points, name: str = "points", min_points: int = 1) -> np.ndarray:
     """
     arr = _float_array(points, name, InvalidCloudError, "an (N, 3) array of points")
     if arr.ndim != 2 or arr.shape[1] != 3:
-        raise InvalidCloudError(f"{name}: expected an (N, 3) array of points, got shape {arr.shape}")
+        raise InvalidCloudError(f"{name}: expected an (N, 3) array of points, "
+                                f"got shape {arr.shape}")
     if arr.shape[0] < min_points:
         raise TooFewPointsError(
             f"{name}: expected at least {min_points} points, got {arr.shape[0]}")

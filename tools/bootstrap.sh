@@ -33,8 +33,26 @@ need_venv_module() {
   "$PYTHON" -c "import ensurepip, venv" >/dev/null 2>&1 || echo "python3-venv"
 }
 
+# the compiled CPD E-step kernel (setup.py) needs a C compiler and Python's headers; without
+# them the install goes on and octreg takes its slower numpy path
+need_compiler() {
+  command -v cc >/dev/null || command -v gcc >/dev/null || echo "gcc"
+  "$PYTHON" -c 'import sysconfig, os, sys
+sys.exit(not os.path.exists(os.path.join(sysconfig.get_paths()["include"], "Python.h")))' \
+    2>/dev/null || echo "python3-dev"
+}
+
 pkgs="$(missing_packages) $(need_venv_module)"
 pkgs="$(echo $pkgs)"
+optional="$(echo $(need_compiler))"
+if [ -n "$optional" ]; then
+  if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null; then
+    pkgs="$(echo $pkgs $optional)"
+  else
+    echo "eyesim: without $optional the CPD E-step runs without its compiled kernel (slower);" >&2
+    echo "        e.g.: sudo apt-get install $optional" >&2
+  fi
+fi
 if [ -n "$pkgs" ]; then
   if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null; then
     echo "eyesim: installing system packages: $pkgs"

@@ -53,7 +53,8 @@ def run_eye(eye: str, rng: np.random.Generator, settings: PairSettings = PairSet
     return out
 
 
-def run_demo(eyes: list[str], seed: int, progress: Callable[[str], None] = lambda _: None) -> list[dict]:
+def run_demo(eyes: list[str], seed: int,
+             progress: Callable[[str], None] = lambda _: None) -> list[dict]:
     """One row of figures per eye; one Generator seeded once drives every sample."""
     rng = np.random.default_rng(seed)
     return [run_eye(eye, rng, progress=progress) for eye in eyes]

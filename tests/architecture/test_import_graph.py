@@ -49,9 +49,13 @@ def _known(name: str, modules: set[str]) -> str | None:
 
 
 def import_graph(root: Path = ROOT, packages=PACKAGES) -> dict[str, set[str]]:
+    """Module -> the project modules it imports; a C extension (its .c source, setup.py)
+    is a module that imports nothing."""
     files = [p for pkg in packages for p in (root / pkg).rglob("*.py")]
-    modules = {module_name(p, root) for p in files}
-    return {module_name(p, root): imports_of(p, modules, root) for p in files}
+    compiled = [p for pkg in packages for p in (root / pkg).rglob("*.c")]
+    modules = {module_name(p, root) for p in files + compiled}
+    graph = {module_name(p, root): imports_of(p, modules, root) for p in files}
+    return graph | {module_name(p, root): set() for p in compiled}
 
 
 def cycles(graph: dict[str, set[str]]) -> list[list[str]]:

@@ -1,7 +1,9 @@
 """The interpolated E-step of nonrigid CPD (``octreg._cpd_chebyshev``): its closed-form error
 bound against the measured interpolation error, its sums against the exact float64 E-step,
 that it is chosen for wide kernels and left for narrow ones, its fallback far from every
-centroid, and a whole run against the direct tiles."""
+centroid, and a whole run against the direct tiles. The E-step's choice is tested on numpy's
+direct tiles (EYESIM_CPD_NATIVE=0): the compiled kernel's entries cost less, so it keeps the
+interpolation for wider kernels only (``test_cpd_native``)."""
 
 import math
 
@@ -15,6 +17,11 @@ import octreg._cpd_estep as estep
 from octreg.cpd import cpd_nonrigid
 
 R_TARGET, R_SOURCE = 9.356e-3, 20.6e-3   # iiOCT sphere; the flattened OCT before CC (seed 000)
+
+
+@pytest.fixture(autouse=True)
+def numpy_direct_tiles(monkeypatch):
+    monkeypatch.setenv("EYESIM_CPD_NATIVE", "0")
 
 
 def _clouds(nodes: int = 20, targets: int = 90, seed: int = 3):
