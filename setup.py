@@ -1,6 +1,7 @@
 """The optional compiled part of octreg: the CPD E-step's fused tile sums
 (octreg/_cpd_native.c). Everything else is in pyproject.toml. Without a C compiler the build
-goes on without it and octreg takes its numpy path (octreg/_cpd_estep.py)."""
+goes on without it and octreg takes its numpy path (octreg/_cpd_estep.py). The editable
+install (tools/bootstrap.sh) builds it in place: run it again after editing the C file."""
 
 import sys
 

@@ -69,12 +69,14 @@ def make_blocks(points: np.ndarray, weights: np.ndarray, per_block: int) -> Bloc
     P, W = _stacked(points, per_block), _stacked(weights, per_block).copy()
     if len(points) % per_block:
         W[-1, (len(points) % per_block) * points.shape[1]:] = 0.0
-    origin = np.sum(P * W[..., None], axis=1) / W.sum(axis=1)[:, None]
+    # batched matrix products rather than reductions over the middle axis (numpy's slow case)
+    origin = (W[:, None, :] @ P)[:, 0] / W.sum(axis=1)[:, None]
     offset = P - origin[:, None]
-    scatter = np.einsum("bni,bnj->bij", offset * W[..., None], offset)
+    scatter = (offset * W[..., None]).transpose(0, 2, 1) @ offset
     R = np.ascontiguousarray(np.linalg.eigh(scatter)[1][:, :, ::-1])   # widest axis first
     local = offset @ R
-    half = (local.max(axis=1) - local.min(axis=1)).max(axis=0) / 2
+    across = np.ascontiguousarray(local.transpose(0, 2, 1))             # (B, 3, n)
+    half = (across.max(axis=2) - across.min(axis=2)).max(axis=0) / 2
     return Blocks(local, origin, R, offset, W, half)
 
 
@@ -99,11 +101,13 @@ def nodes_needed(half_width: float, sigma: float) -> int:
     return MAX_NODES + 1
 
 
-def plan(levels, M: int, sigma: float, direct_pairs, entry_cost: float = 1.0):
+def plan(levels, M: int, sigma: float, direct_pairs, entry_cost: float = 1.0,
+         most_pairs: int | None = None):
     """The cheapest (Blocks, grid shape) of ``levels`` to interpolate against M centroids at
     kernel width sigma [m], or None when the direct tiles cost less: ``direct_pairs()`` the
     kernel entries they would evaluate, each at ``entry_cost`` (1 for numpy's passes,
-    NATIVE_ENTRY_COST for the compiled kernel)."""
+    NATIVE_ENTRY_COST for the compiled kernel); ``most_pairs``, a bound of them (every tile
+    against every centroid), spares the call when even that many would cost less."""
     best = None
     for blocks in levels:
         shape = tuple(nodes_needed(h, sigma) for h in blocks.half)
@@ -111,7 +115,8 @@ def plan(levels, M: int, sigma: float, direct_pairs, entry_cost: float = 1.0):
             cost = _cost(*blocks.weights.shape, M, shape)
             if best is None or cost < best[0]:
                 best = (cost, blocks, shape)
-    if best is None or best[0] >= entry_cost * direct_pairs():
+    if best is None or (most_pairs is not None and best[0] >= entry_cost * most_pairs) \
+            or best[0] >= entry_cost * direct_pairs():
         return None
     return best[1], best[2]
 

@@ -152,7 +152,9 @@ def _interpolated(T, tiles: Tiles, Tq, sigma2: float, c: float, pool):
         return int(_candidates(Tq, tiles, slice(0, len(tiles.radii)), sigma2)[1].sum()) \
             * tiles.basis.shape[1]
     cost = chebyshev.NATIVE_ENTRY_COST if native() else 1.0
-    chosen = chebyshev.plan(tiles.blocks, len(T), float(np.sqrt(sigma2)), direct_pairs, cost)
+    most = tiles.basis.shape[0] * tiles.basis.shape[1] * len(T)
+    chosen = chebyshev.plan(tiles.blocks, len(T), float(np.sqrt(sigma2)), direct_pairs, cost,
+                            most)
     return None if chosen is None else chebyshev.sums(T, sigma2, c, chosen, pool)
 
 
