@@ -3,20 +3,20 @@
  * For each of the B tiles of a batch, n target points with basis rows b_i = [1, u, |u|^2]
  * (n, 5) and the shift A (5, 5) with [1, x, |x|^2] = A b, against its m candidate centroids
  * (columns of the exponent coefficients g (5, M + 1) about the origin):
- *     h_j = A^T g_j (float32),  K_ij = exp(max(b_i . h_j, FLOOR)),  q_i = 1 / (sum_j K_ij + c),
- *     S_aj = sum_i q_i b_ia K_ij,  acc[:, j] += A S_j (float64)
+ *     h_j = log2(e) A^T g_j (float32),  K_ij = 2^max(b_i . h_j, -100),
+ *     q_i = 1 / (sum_j K_ij + c),  S_aj = sum_i q_i b_ia K_ij,  acc[:, j] += A S_j (float64)
  * the float32 arithmetic of numpy's passes (_coefficients, basis @ coef, exp,
  * (basis^T q) @ K, _accumulate), in one pass over the kernel: four rows at a time, so that
  * each coefficient and each sum is loaded once per four rows (numpy's passes stream the
- * (n, m) kernel through memory three times), and exp inline as Cephes' expf (S. L. Moshier,
- * Cephes Math Library, expf.c: exp(x) = 2^n exp(r), |r| <= ln 2 / 2, a polynomial for
- * exp(r)), which the compiler vectorises with the loop. The exponents lie in
- * [ln 2^-100, ~0], so the range checks and special values that make a library expf general
- * (and a call per vector) are not needed; ``exp`` exposes it for the tests (relative error
- * <= 3e-7 against float64 exp). No -ffast-math: the loops' sums are vectorised by `omp simd`
- * reductions (-fopenmp-simd), so no other floating-point rule changes. A tile whose least
- * row sum falls below ``tiny`` (a point far from every centroid) is flagged and left out of
- * acc, for the caller's float64 path.
+ * (n, m) kernel through memory three times), and 2^x inline (``exp2_kernel``: a degree-5
+ * polynomial on the rounding remainder, relative error <= 3e-7 against float64, tested through
+ * ``exp2``), which the compiler vectorises with the loop. The exponents lie in [-100, ~0], so
+ * the range checks and special values that make a library expf general (and a call per
+ * vector) are not needed: inside this kernel Cephes' expf took 0.52 ns per entry and this one
+ * about 0.4 (docs/notes.md#cpd-speed). No -ffast-math: the loops' sums are vectorised by
+ * `omp simd` reductions (-fopenmp-simd), so no other floating-point rule changes. A tile
+ * whose least row sum falls below ``tiny`` (a point far from every centroid) is flagged and
+ * left out of acc, for the caller's float64 rows.
  *
  * Hand-written because no dependency fuses a matrix product with exp and a reduction (numpy,
  * scipy and open3d evaluate them as separate passes). Built as an optional extension
@@ -39,7 +39,7 @@
 #define FLOOR2 (-100.0f)             /* log2 of the kernel floor 2^-100 (_cpd_estep) */
 #define LOG2E 1.4426950408889634     /* exponents are taken in log2 units: exp(e) = 2^(e log2 e) */
 #define ROWS 4                       /* kernel rows evaluated together */
-#define ROUND 12582912.0f            /* 1.5 2^23: v + ROUND - ROUND rounds |v| < 2^22 to an integer */
+#define ROUND 12582912.0f            /* 1.5 2^23: v + ROUND - ROUND rounds v, |v| < 2^22 */
 #define ROUND_BITS 0x4B400000        /* the bits of ROUND */
 
 /* the helpers are compiled into each clone of their callers (AVX2 and baseline x86-64) */
