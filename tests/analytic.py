@@ -53,3 +53,15 @@ def serpentine(side, spacing, center):
     rows = [np.column_stack([xs if i % 2 == 0 else xs[::-1], [y, y], [0.0, 0.0]])
             for i, y in enumerate(ys)]
     return np.vstack(rows) + np.asarray(center, dtype=float)
+
+
+def cpd_bowls(nodes: int = 20, targets: int = 90, seed: int = 3):
+    """(centroids, target) for CPD's E-step tests, centred on the target's mean [m]: a flat
+    bowl of nodes x nodes points (the flattened OCT before CC, radius 20.6 mm) 100 µm off a
+    noisy steep bowl of targets x targets points (the 9.356 mm iiOCT sphere) over 8 x 8 mm."""
+    rng = np.random.default_rng(seed)
+    tgt = cap(9.356e-3, grid_xy(4e-3, targets), center=(0.0, 0.0, 9.356e-3))
+    tgt = tgt + rng.normal(scale=10e-6, size=tgt.shape)
+    src = cap(20.6e-3, grid_xy(3.96e-3, nodes), center=(0.0, 0.0, 20.6e-3)) + [1e-4, 0, 0]
+    origin = tgt.mean(axis=0)
+    return src - origin, tgt - origin

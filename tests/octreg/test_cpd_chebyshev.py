@@ -9,30 +9,18 @@ import math
 
 import numpy as np
 import pytest
-from analytic import cap, grid_xy
+from analytic import cpd_bowls
 
 import octreg._cpd_blas as blas
 import octreg._cpd_chebyshev as chebyshev
 import octreg._cpd_estep as estep
 from octreg.cpd import cpd_nonrigid
 
-R_TARGET, R_SOURCE = 9.356e-3, 20.6e-3   # iiOCT sphere; the flattened OCT before CC (seed 000)
 
 
 @pytest.fixture(autouse=True)
 def numpy_direct_tiles(monkeypatch):
     monkeypatch.setenv("EYESIM_CPD_NATIVE", "0")
-
-
-def _clouds(nodes: int = 20, targets: int = 90, seed: int = 3):
-    """(centroids, target) centred on the target's mean: a flat bowl of nodes x nodes points
-    100 µm off a noisy steep bowl of targets x targets points over 8 x 8 mm."""
-    rng = np.random.default_rng(seed)
-    tgt = cap(R_TARGET, grid_xy(4e-3, targets), center=(0.0, 0.0, R_TARGET))
-    tgt = tgt + rng.normal(scale=10e-6, size=tgt.shape)
-    src = cap(R_SOURCE, grid_xy(3.96e-3, nodes), center=(0.0, 0.0, R_SOURCE)) + [1e-4, 0, 0]
-    origin = tgt.mean(axis=0)
-    return src - origin, tgt - origin
 
 
 def _interpolation_error(half: float, sigma: float, q: int) -> float:
@@ -70,7 +58,7 @@ def test_the_bound_formula_matches_cramers_bound():
 def test_interpolated_sums_agree_with_the_exact_e_step():
     """At a 2 mm kernel (the first iterations) over an 8 mm field: p1, s1 and s2 within 1e-6
     of the largest of each from the exact float64 E-step, which shares no code with it."""
-    T, X = _clouds()
+    T, X = cpd_bowls()
     tiles = estep.make_tiles(X)
     sigma2 = (2e-3) ** 2
     chosen = chebyshev.plan(tiles.blocks, len(T), 2e-3, lambda: 10 ** 12)
@@ -88,7 +76,7 @@ def test_interpolated_sums_agree_with_the_exact_e_step():
 def test_the_e_step_interpolates_wide_kernels_and_evaluates_narrow_ones():
     """expectation() reports no pairs evaluated one by one when it interpolated (a 2 mm
     kernel) and the direct tiles' pairs at 50 µm; both agree with the exact E-step."""
-    T, X = _clouds()
+    T, X = cpd_bowls()
     tiles = estep.make_tiles(X)
     for sigma, interpolated in ((2e-3, True), (50e-6, False)):
         mom = estep.expectation(T, tiles, sigma ** 2, 0.1, len(X))
@@ -100,7 +88,7 @@ def test_the_e_step_interpolates_wide_kernels_and_evaluates_narrow_ones():
 def test_target_points_far_from_every_centroid_fall_back_to_the_direct_tiles():
     """Centroids 20 sigma beside the target: the interpolated row sums could not hold their
     error share, so block_sums declines and expectation() evaluates the pairs."""
-    T, X = _clouds()
+    T, X = cpd_bowls()
     tiles = estep.make_tiles(X)
     far = T + [0.0, 0.0, 40e-3]
     chosen = chebyshev.plan(tiles.blocks, len(T), 2e-3, lambda: 10 ** 12)
@@ -119,7 +107,7 @@ def test_a_run_through_the_interpolation_matches_the_direct_tiles(monkeypatch):
     """A whole nonrigid CPD (beta 2 mm, 20 iterations, the first ones interpolated) against
     the same run with the interpolation switched off: within 10 nm; and the same bit for bit
     with one or two E-step threads."""
-    T, X = _clouds()
+    T, X = cpd_bowls()
     runs = {}
     for threads in (1, 2):
         monkeypatch.setattr(blas, "_THREADS", threads)

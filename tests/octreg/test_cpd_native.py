@@ -9,13 +9,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from analytic import cap, grid_xy
+from analytic import cpd_bowls
 
 import octreg._cpd_blas as blas
 import octreg._cpd_estep as estep
 from octreg.cpd import cpd_nonrigid
 
-R_TARGET, R_SOURCE = 9.356e-3, 20.6e-3   # iiOCT sphere; the flattened OCT before CC (seed 000)
 COMPILER = shutil.which("cc") or shutil.which("gcc")
 HEADERS = (Path(sysconfig.get_paths()["include"]) / "Python.h").exists()
 
@@ -33,17 +32,6 @@ def test_the_kernel_is_built_where_a_compiler_and_python_headers_are():
 @pytest.fixture
 def kernel():
     return pytest.importorskip("octreg._cpd_native")
-
-
-def _clouds(nodes: int = 20, targets: int = 90, seed: int = 3):
-    """(centroids, target) centred on the target's mean: a flat bowl of nodes x nodes points
-    100 µm off a noisy steep bowl of targets x targets points over 8 x 8 mm."""
-    rng = np.random.default_rng(seed)
-    tgt = cap(R_TARGET, grid_xy(4e-3, targets), center=(0.0, 0.0, R_TARGET))
-    tgt = tgt + rng.normal(scale=10e-6, size=tgt.shape)
-    src = cap(R_SOURCE, grid_xy(3.96e-3, nodes), center=(0.0, 0.0, R_SOURCE)) + [1e-4, 0, 0]
-    origin = tgt.mean(axis=0)
-    return src - origin, tgt - origin
 
 
 def test_exp2_is_within_3e_7_of_float64_and_clamps_at_the_floor(kernel):
@@ -68,7 +56,7 @@ def test_sums_agree_with_numpy_and_with_the_exact_e_step(sigma, monkeypatch):
     to 1.4e-6 here) at kernels from every centroid meeting every tile (3 mm) to a few dozen
     per tile (80 µm); the same pairs as numpy's path."""
     pytest.importorskip("octreg._cpd_native")
-    T, X = _clouds()
+    T, X = cpd_bowls()
     tiles = estep.make_tiles(X)
     ours = estep.expectation(T, tiles, sigma ** 2, 0.1, len(X))
     monkeypatch.setenv("EYESIM_CPD_NATIVE", "0")
@@ -84,7 +72,7 @@ def test_tiles_whose_rows_underflow_are_left_to_the_float64_rows():
     """Centroids 2 mm beside the target at sigma 50 µm (every float32 kernel row ~ 2^-100):
     the kernel flags the tiles and the caller's float64 rows give the exact E-step's sums."""
     pytest.importorskip("octreg._cpd_native")
-    T, X = _clouds()
+    T, X = cpd_bowls()
     far = T + [0.0, 0.0, 2e-3]
     tiles = estep.make_tiles(X)
     ours = estep.expectation(far, tiles, (50e-6) ** 2, 0.0, len(X))
@@ -123,7 +111,7 @@ def test_a_whole_run_matches_numpys_path_and_is_the_same_with_one_or_two_threads
     run through numpy's passes (the interpolation off in both, so that both evaluate the
     same pairs): within 10 nm; and bit for bit the same with one or two E-step threads."""
     pytest.importorskip("octreg._cpd_native")
-    T, X = _clouds()
+    T, X = cpd_bowls()
     monkeypatch.setattr(estep.chebyshev, "plan", lambda *args: None)
     runs = {}
     for threads in (1, 2):
