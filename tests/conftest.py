@@ -4,4 +4,3 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "disable")      # headless: no OpenGL backend needed
 sys.path.insert(0, str(Path(__file__).parent))
-

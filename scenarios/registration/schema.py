@@ -11,6 +11,7 @@ from typing import Annotated, Any, Literal
 from pydantic import AfterValidator, Field, ValidationInfo, field_validator, model_validator
 
 from sim.deformation import ShapeWorld
+from sim.oct import SCANNER_PIVOT_DISTANCE
 from sim.trajectories import SAFETY_MARGIN
 
 from ..strict import Name, Seed, Strict, count
@@ -170,7 +171,7 @@ class OctSection(Strict):
     field_mm: float | None = Field(None, ge=1.0, le=30.0)        # lateral extent at the fovea
     # the fan-scan pivot's distance in front of the fovea, in the eye (closed sky: where the
     # cornea and lens relay it); fitted in the ideal world, docs/notes.md#oct-scanner-pivot
-    pivot_mm: float = Field(17.8, ge=5.0, le=60.0)
+    pivot_mm: float = Field(SCANNER_PIVOT_DISTANCE * 1e3, ge=5.0, le=60.0)
     # the retina meshed out to 65 deg for the C-scan, not the central 12 x 12 mm patch alone
     full_retina: bool | None = None
     # the lateral voxel size the pipeline uses: the device's nominal one, or estimated from
