@@ -56,6 +56,7 @@ from .validation import as_count, as_nonnegative, as_points, as_positive, as_rea
 _DENSE_KERNEL_POINTS = 4096  # up to this many source points G is factored whole (<= 128 MiB)
 _LOW_RANK = 1024           # above them: rank of the Nystrom approximation of G (landmarks)
 _RANK_SHARE = 1e-6         # M-step: columns with pivot residual < this x min(alpha) sigma^2
+_GRAM_PARTS = 2            # M-step: row blocks of L^T diag(P1) L (one per E-step thread)
 _kernel_is_identity = kernel.is_identity
 
 
@@ -147,7 +148,7 @@ def cpd_nonrigid(src, tgt, alpha: float | Sequence[float], beta: float,
                 mom = exact_expectation(Y + V, X, sigma2, float(w))
             # M-step (pycpd): B = P X - diag(P1) Y = s1 + diag(P1) (T - Y), T = Y + V
             B = mom.s1 + mom.p1[:, None] * V
-            V_new = _deformation(L, pivots, mom.p1, B, alpha * sigma2)
+            V_new = _deformation(L, pivots, mom.p1, B, alpha * sigma2, pool)
             new_sigma2 = _updated_sigma2(mom, V_new - V)
             diff, sigma2, V = abs(new_sigma2 - sigma2), max(new_sigma2, 0.0), V_new
             iterations, pairs = iterations + 1, pairs + mom.pairs
@@ -229,19 +230,19 @@ def _kernel_factor(Y: np.ndarray, beta: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _deformation(L: np.ndarray | None, pivots: np.ndarray | None, p1: np.ndarray,
-                 B: np.ndarray, mu: np.ndarray) -> np.ndarray:
+                 B: np.ndarray, mu: np.ndarray, pool=None) -> np.ndarray:
     """(M, 3) G W of the M-step (diag(P1) G + mu_d I) W_d = B_d per coordinate d,
     B = P X - diag(P1) Y, mu = alpha sigma^2 (3,) (pycpd's form of eq. (22) of arXiv:0905.2635;
     the columns decouple). With G = L L^T and z = L^T W_d: W_d = (B_d - diag(P1) L z) / mu_d,
     so (mu_d I + L^T diag(P1) L) z = L^T B_d and G W_d = L z. Columns of L whose pivot residual
     is below _RANK_SHARE min(mu) change G W by < ~1 nm and are left out; coordinates with equal
-    mu share one factorisation. L None: G = I (``_kernel_is_identity``), so
+    mu share one factorisation; L^T diag(P1) L is formed in _GRAM_PARTS row blocks, on
+    ``pool``'s threads when given (``_gram``). L None: G = I (``_kernel_is_identity``), so
     W_d = B_d / (P1 + mu_d)."""
     if L is None:
         return B / (p1[:, None] + mu)
     L = L[:, :max(1, int(np.sum(pivots > _RANK_SHARE * mu.min())))]
-    Ls = L * np.sqrt(p1)[:, None]
-    A = Ls.T @ Ls                                    # L^T diag(P1) L, shared by the axes
+    A = _gram(L * np.sqrt(p1)[:, None], pool)       # L^T diag(P1) L, shared by the axes
     GW, values = np.empty_like(B), np.unique(mu)
     for i, m in enumerate(values):
         axes = np.flatnonzero(mu == m)
@@ -250,6 +251,16 @@ def _deformation(L: np.ndarray | None, pivots: np.ndarray | None, p1: np.ndarray
         factor = _cholesky(Am, m)
         GW[:, axes] = L @ cho_solve(factor, L.T @ B[:, axes], check_finite=False)
     return GW
+
+
+def _gram(Ls: np.ndarray, pool=None) -> np.ndarray:
+    """(k, k) Ls^T Ls of the (M, k) Ls as the sum over _GRAM_PARTS fixed blocks of rows, each
+    product on one of ``pool``'s threads when given (BLAS is held to one thread there): the
+    same sum, bit for bit, with or without the pool."""
+    rows = [slice(part[0], part[-1] + 1) for part in
+            np.array_split(np.arange(len(Ls)), min(_GRAM_PARTS, len(Ls)))]
+    parts = list((pool.map if pool is not None else map)(lambda r: Ls[r].T @ Ls[r], rows))
+    return sum(parts[1:], parts[0])
 
 
 def _cholesky(A: np.ndarray, mu: float):
