@@ -140,9 +140,14 @@ def main(repeats: int, skip_pycpd: bool, skip_probreg: bool, skip_scaling: bool)
 
 def _comparison(Y, X, repeats: int, skip_pycpd: bool, skip_probreg: bool):
     """(rows printed, exact runs per alpha, ours per alpha): ours and the exact algorithm at
-    every alpha of Fig. 8, pycpd, probreg and the diagnostic variants at MAIN_ALPHA_MM."""
-    refs = {a: run_isolated(EXACT, Y, X, a * 1e6, 1) for a in ALPHAS_MM}
+    every alpha of Fig. 8, pycpd, probreg and the diagnostic variants at MAIN_ALPHA_MM. The
+    eyesim rows run first: run after the exact runs (a minute on both cores), the main row
+    took 3-24 % longer than the same iterations in the last row ("direct tiles only") in five
+    runs here, while the two run alternately alone are equal (docs/notes.md#cpd-speed)."""
     ours = {a: run_isolated(OURS, Y, X, a * 1e6, repeats) for a in ALPHAS_MM}
+    diagnostic = {name: run_isolated(name, Y, X, MAIN_ALPHA_MM * 1e6, repeats)
+                  for name in DIAGNOSTIC}
+    refs = {a: run_isolated(EXACT, Y, X, a * 1e6, 1) for a in ALPHAS_MM}
     ref = refs[MAIN_ALPHA_MM]
     rows = {OURS: ours[MAIN_ALPHA_MM], EXACT: ref}
     for name, skip in (("pycpd 2.0 DeformableRegistration", skip_pycpd),
@@ -155,8 +160,7 @@ def _comparison(Y, X, repeats: int, skip_pycpd: bool, skip_probreg: bool):
         else:
             extra = [ref["iterations"]] if module == "probreg" else []
             rows[name] = run_isolated(name, Y, X, MAIN_ALPHA_MM * 1e6, 1, extra)
-    for name in DIAGNOSTIC:
-        rows[name] = run_isolated(name, Y, X, MAIN_ALPHA_MM * 1e6, repeats)
+    rows |= diagnostic
     for name, res in rows.items():
         print(_row(name, res, ref["T"]))
     print(_target(rows[OURS], rows["pycpd 2.0 DeformableRegistration"]))
